@@ -1,0 +1,1 @@
+"""Warp kernels and functions of warp_mppi (no Python-side state)."""

@@ -1,0 +1,171 @@
+"""Fossen 6-DOF hydrodynamic model of an underwater vehicle, as Warp functions.
+
+State layout (13, :data:`vec13`): ``[p (3) world ENU m; q (4) xyzw body->world; nu (6) body FLU
+u v w (m/s), p q r (rad/s)]``. Wrenches are :class:`wp.spatial_vector` = body FLU forces (N) then
+moments (N m).
+
+Equations (Fossen 2011)::
+
+    p_dot  = R(q) v
+    q_dot  = 1/2 q (x) (omega, 0)
+    M nu_dot = tau - C_RB(nu) nu - C_A(nu_r) nu_r - D(nu_r) nu_r + g_rest(q) + M_A [-omega x v_c; 0]
+
+with ``M = M_RB + M_A``, ``nu_r = nu - [R^T v_c; 0]`` the velocity relative to a constant world-frame
+current ``v_c``, C in Fossen's skew form ``C(M, nu) nu = [omega x a1; v x a1 + omega x a2]``,
+``a = M nu``, ``D(nu) nu = d_lin * nu + d_quad * |nu| * nu`` and ``g_rest`` the gravity (at the CoG) and
+buoyancy (at the CoB) wrench in the body frame. Without current this is
+``M nu_dot = tau - C(M, nu) nu - D(nu) nu + g_rest``. The last term accounts for the body-frame current
+turning with the vehicle, so that the added mass sees ``d(nu_r)/dt``.
+
+The quaternion is used normalised inside :func:`state_derivative`; every integrator step renormalises it.
+RK2 is Heun's method (explicit trapezoid): ``x+ = x + dt/2 (f(x) + f(x + dt f(x)))``.
+"""
+
+import warp as wp
+
+vec13 = wp.types.vector(length=13, dtype=wp.float32)
+
+EULER = wp.constant(0)
+RK2 = wp.constant(1)
+RK4 = wp.constant(2)
+
+
+@wp.struct
+class VehicleModel:
+    """Parameters of :func:`state_derivative` (SI units, body FLU frame)."""
+
+    mass_rb: wp.spatial_matrix  # rigid-body mass matrix M_RB (6x6)
+    mass_added: wp.spatial_matrix  # added-mass matrix M_A (6x6)
+    mass_inv: wp.spatial_matrix  # (M_RB + M_A)^-1
+    damping_linear: wp.spatial_vector  # positive linear damping, N/(m/s) and N m/(rad/s)
+    damping_quadratic: wp.spatial_vector  # positive quadratic damping
+    weight: float  # m g (N), acts at r_g
+    buoyancy: float  # rho g V (N), acts at r_b
+    net_buoyancy: float  # rho g V - m g (N), computed in float64 so neutral is exactly 0
+    r_g: wp.vec3  # centre of gravity in body FLU (m)
+    r_b: wp.vec3  # centre of buoyancy in body FLU (m)
+    current: wp.vec3  # constant current in world ENU (m/s)
+
+
+@wp.func
+def state_quat(x: vec13):
+    return wp.normalize(wp.quat(x[3], x[4], x[5], x[6]))
+
+
+@wp.func
+def state_position(x: vec13):
+    return wp.vec3(x[0], x[1], x[2])
+
+
+@wp.func
+def state_twist(x: vec13):
+    return wp.spatial_vector(x[7], x[8], x[9], x[10], x[11], x[12])
+
+
+@wp.func
+def spatial_top(a: wp.spatial_vector):
+    return wp.vec3(a[0], a[1], a[2])
+
+
+@wp.func
+def spatial_bottom(a: wp.spatial_vector):
+    return wp.vec3(a[3], a[4], a[5])
+
+
+@wp.func
+def restoring_wrench(model: VehicleModel, q: wp.quat):
+    """Gravity plus buoyancy as a body-frame wrench (N, N m) for body->world rotation ``q``."""
+    up_b = wp.quat_rotate_inv(q, wp.vec3(0.0, 0.0, 1.0))
+    m = wp.cross(model.r_b * model.buoyancy - model.r_g * model.weight, up_b)
+    f = model.net_buoyancy * up_b
+    return wp.spatial_vector(f[0], f[1], f[2], m[0], m[1], m[2])
+
+
+@wp.func
+def twist_acceleration(model: VehicleModel, q: wp.quat, nu: wp.spatial_vector, tau: wp.spatial_vector):
+    """Body-frame acceleration nu_dot (6) for unit quaternion ``q``, twist ``nu`` and wrench ``tau``."""
+    v = spatial_top(nu)
+    w = spatial_bottom(nu)
+    v_c = wp.quat_rotate_inv(q, model.current)
+    v_r = v - v_c
+    nu_r = wp.spatial_vector(v_r[0], v_r[1], v_r[2], w[0], w[1], w[2])
+    a_rb = model.mass_rb * nu
+    a_a = model.mass_added * nu_r
+    a1_rb = spatial_top(a_rb)
+    a1_a = spatial_top(a_a)
+    a2 = spatial_bottom(a_rb) + spatial_bottom(a_a)
+    c_lin = wp.cross(w, a1_rb + a1_a)
+    c_ang = wp.cross(v, a1_rb) + wp.cross(v_r, a1_a) + wp.cross(w, a2)
+    coriolis = wp.spatial_vector(c_lin[0], c_lin[1], c_lin[2], c_ang[0], c_ang[1], c_ang[2])
+    damping = wp.cw_mul(model.damping_linear + wp.cw_mul(model.damping_quadratic, wp.abs(nu_r)), nu_r)
+    dvc = -wp.cross(w, v_c)  # d/dt of the body-frame current
+    current_inertia = model.mass_added * wp.spatial_vector(dvc[0], dvc[1], dvc[2], 0.0, 0.0, 0.0)
+    rhs = tau - coriolis - damping + restoring_wrench(model, q) + current_inertia
+    return model.mass_inv * rhs
+
+
+@wp.func
+def state_derivative(model: VehicleModel, x: vec13, tau: wp.spatial_vector):
+    """x_dot (13) of state ``x`` under body wrench ``tau``."""
+    q = state_quat(x)
+    nu = state_twist(x)
+    v = spatial_top(nu)
+    w = spatial_bottom(nu)
+    p_dot = wp.quat_rotate(q, v)
+    q_dot = 0.5 * (q * wp.quat(w[0], w[1], w[2], 0.0))
+    nu_dot = twist_acceleration(model, q, nu, tau)
+    return vec13(
+        p_dot[0], p_dot[1], p_dot[2],
+        q_dot[0], q_dot[1], q_dot[2], q_dot[3],
+        nu_dot[0], nu_dot[1], nu_dot[2], nu_dot[3], nu_dot[4], nu_dot[5],
+    )  # fmt: skip
+
+
+@wp.func
+def normalize_state_quat(x: vec13):
+    q = state_quat(x)
+    y = x
+    y[3] = q[0]
+    y[4] = q[1]
+    y[5] = q[2]
+    y[6] = q[3]
+    return y
+
+
+@wp.func
+def integrate(model: VehicleModel, x: vec13, tau: wp.spatial_vector, dt: float, method: int):
+    """One step of length ``dt`` (s) with ``method`` EULER, RK2 (Heun) or RK4; renormalises q."""
+    k1 = state_derivative(model, x, tau)
+    if method == EULER:
+        return normalize_state_quat(x + dt * k1)
+    if method == RK2:
+        k2 = state_derivative(model, x + dt * k1, tau)
+        return normalize_state_quat(x + (0.5 * dt) * (k1 + k2))
+    k2 = state_derivative(model, x + (0.5 * dt) * k1, tau)
+    k3 = state_derivative(model, x + (0.5 * dt) * k2, tau)
+    k4 = state_derivative(model, x + dt * k3, tau)
+    return normalize_state_quat(x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4))
+
+
+@wp.kernel
+def derivative_kernel(
+    model: VehicleModel,
+    states: wp.array(dtype=vec13),
+    wrenches: wp.array(dtype=wp.spatial_vector),
+    out: wp.array(dtype=vec13),
+):
+    i = wp.tid()
+    out[i] = state_derivative(model, states[i], wrenches[i])
+
+
+@wp.kernel
+def step_kernel(
+    model: VehicleModel,
+    states: wp.array(dtype=vec13),
+    wrenches: wp.array(dtype=wp.spatial_vector),
+    dt: float,
+    method: int,
+    out: wp.array(dtype=vec13),
+):
+    i = wp.tid()
+    out[i] = integrate(model, states[i], wrenches[i], dt, method)
