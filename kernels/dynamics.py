@@ -45,6 +45,11 @@ class VehicleModel:
     r_g: wp.vec3  # centre of gravity in body FLU (m)
     r_b: wp.vec3  # centre of buoyancy in body FLU (m)
     current: wp.vec3  # constant current in world ENU (m/s)
+    has_current: int  # 0 when current is zero: skips the relative-velocity terms
+    diagonal: int  # 1 when M_RB and M_A are diagonal: the *_diag fields are used instead of matrices
+    mass_rb_diag: wp.spatial_vector
+    mass_added_diag: wp.spatial_vector
+    mass_inv_diag: wp.spatial_vector
 
 
 @wp.func
@@ -86,11 +91,19 @@ def twist_acceleration(model: VehicleModel, q: wp.quat, nu: wp.spatial_vector, t
     """Body-frame acceleration nu_dot (6) for unit quaternion ``q``, twist ``nu`` and wrench ``tau``."""
     v = spatial_top(nu)
     w = spatial_bottom(nu)
-    v_c = wp.quat_rotate_inv(q, model.current)
+    v_c = wp.vec3()
+    if model.has_current != 0:
+        v_c = wp.quat_rotate_inv(q, model.current)
     v_r = v - v_c
     nu_r = wp.spatial_vector(v_r[0], v_r[1], v_r[2], w[0], w[1], w[2])
-    a_rb = model.mass_rb * nu
-    a_a = model.mass_added * nu_r
+    a_rb = wp.spatial_vector()
+    a_a = wp.spatial_vector()
+    if model.diagonal != 0:
+        a_rb = wp.cw_mul(model.mass_rb_diag, nu)
+        a_a = wp.cw_mul(model.mass_added_diag, nu_r)
+    else:
+        a_rb = model.mass_rb * nu
+        a_a = model.mass_added * nu_r
     a1_rb = spatial_top(a_rb)
     a1_a = spatial_top(a_a)
     a2 = spatial_bottom(a_rb) + spatial_bottom(a_a)
@@ -98,9 +111,12 @@ def twist_acceleration(model: VehicleModel, q: wp.quat, nu: wp.spatial_vector, t
     c_ang = wp.cross(v, a1_rb) + wp.cross(v_r, a1_a) + wp.cross(w, a2)
     coriolis = wp.spatial_vector(c_lin[0], c_lin[1], c_lin[2], c_ang[0], c_ang[1], c_ang[2])
     damping = wp.cw_mul(model.damping_linear + wp.cw_mul(model.damping_quadratic, wp.abs(nu_r)), nu_r)
-    dvc = -wp.cross(w, v_c)  # d/dt of the body-frame current
-    current_inertia = model.mass_added * wp.spatial_vector(dvc[0], dvc[1], dvc[2], 0.0, 0.0, 0.0)
-    rhs = tau - coriolis - damping + restoring_wrench(model, q) + current_inertia
+    rhs = tau - coriolis - damping + restoring_wrench(model, q)
+    if model.has_current != 0:
+        dvc = -wp.cross(w, v_c)  # d/dt of the body-frame current
+        rhs += model.mass_added * wp.spatial_vector(dvc[0], dvc[1], dvc[2], 0.0, 0.0, 0.0)
+    if model.diagonal != 0:
+        return wp.cw_mul(model.mass_inv_diag, rhs)
     return model.mass_inv * rhs
 
 

@@ -98,4 +98,10 @@ def vehicle_model(vehicle, current=None) -> dynamics.VehicleModel:
     m.r_g = wp.vec3(*vehicle.r_g.astype(np.float32))
     m.r_b = wp.vec3(*vehicle.r_b.astype(np.float32))
     m.current = wp.vec3(*cur.astype(np.float32))
+    m.has_current = int(np.any(cur != 0.0))
+    mrb, ma = vehicle.mass_rigid_body, vehicle.added_mass
+    m.diagonal = int(np.count_nonzero(mrb - np.diag(np.diag(mrb))) == 0 and np.count_nonzero(ma - np.diag(np.diag(ma))) == 0)
+    m.mass_rb_diag = wp.spatial_vector(*np.diag(mrb).astype(np.float32))
+    m.mass_added_diag = wp.spatial_vector(*np.diag(ma).astype(np.float32))
+    m.mass_inv_diag = wp.spatial_vector(*(1.0 / np.diag(mrb + ma)).astype(np.float32))
     return m

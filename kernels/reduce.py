@@ -1,0 +1,144 @@
+"""MPPI reduction on the device: softmin weights, effective sample size, weighted plan update,
+Savitzky-Golay smoothing, shift and the command output."""
+
+import warp as wp
+
+# Layout of the controller's `out` array (one copy to the host per command).
+OUT_COMMAND = wp.constant(0)  # 6 entries: physical wrench (N, N m)
+OUT_ESS = wp.constant(6)
+OUT_ETA = wp.constant(7)  # sum of the unnormalised weights
+OUT_MIN_COST = wp.constant(8)  # beta
+OUT_MEAN_COST = wp.constant(9)  # mean of the finite costs
+OUT_MAX_COST = wp.constant(10)  # max of the finite costs
+OUT_INFEASIBLE = wp.constant(11)  # samples with a non-finite cost
+OUT_COLLIDED = wp.constant(12)  # samples that hit an obstacle
+OUT_STATUS = wp.constant(13)  # 0 ok, 1 no finite cost: plan not updated
+OUT_SIZE = 14
+
+TAIL_ZEROS = wp.constant(0)
+TAIL_HOLD = wp.constant(1)
+
+
+@wp.kernel
+def weights_kernel(
+    costs: wp.array(dtype=float),
+    collided: wp.array(dtype=int),
+    temperature: float,
+    normalize: int,
+    weights: wp.array(dtype=float),
+    out: wp.array(dtype=float),
+):
+    """Serial softmin over K costs (launch with dim=1).
+
+    s_k = (S_k - beta) / (max finite S - beta) when ``normalize`` (else S_k - beta),
+    w_k = exp(-s_k / lambda) / eta; non-finite costs get weight 0.
+    """
+    n = costs.shape[0]
+    beta = float(wp.inf)
+    hi = float(-wp.inf)
+    total = float(0.0)
+    finite = int(0)
+    hits = int(0)
+    for k in range(n):
+        c = costs[k]
+        hits += collided[k]
+        if wp.isfinite(c):
+            beta = wp.min(beta, c)
+            hi = wp.max(hi, c)
+            total += c
+            finite += 1
+    out[OUT_INFEASIBLE] = float(n - finite)
+    out[OUT_COLLIDED] = float(hits)
+    if finite == 0:
+        for k in range(n):
+            weights[k] = 0.0
+        out[OUT_STATUS] = 1.0
+        out[OUT_ESS] = 0.0
+        out[OUT_ETA] = 0.0
+        out[OUT_MIN_COST] = wp.inf
+        out[OUT_MEAN_COST] = wp.inf
+        out[OUT_MAX_COST] = wp.inf
+        return
+    scale = 1.0 / temperature
+    if normalize != 0 and hi > beta:
+        scale = scale / (hi - beta)
+    eta = float(0.0)
+    for k in range(n):
+        c = costs[k]
+        w = float(0.0)
+        if wp.isfinite(c):
+            w = wp.exp(-(c - beta) * scale)
+        weights[k] = w
+        eta += w
+    sq = float(0.0)
+    for k in range(n):
+        w = weights[k] / eta
+        weights[k] = w
+        sq += w * w
+    out[OUT_STATUS] = 0.0
+    out[OUT_ESS] = 1.0 / sq
+    out[OUT_ETA] = eta
+    out[OUT_MIN_COST] = beta
+    out[OUT_MEAN_COST] = total / float(finite)
+    out[OUT_MAX_COST] = hi
+
+
+@wp.kernel
+def update_kernel(
+    weights: wp.array(dtype=float),
+    noise: wp.array2d(dtype=wp.spatial_vector),
+    out: wp.array(dtype=float),
+    plan: wp.array(dtype=wp.spatial_vector),
+):
+    """U_t += sum_k w_k eps_kt (one thread per step t); skipped when no cost was finite."""
+    t = wp.tid()
+    if out[OUT_STATUS] != 0.0:
+        return
+    acc = wp.spatial_vector()
+    for k in range(weights.shape[0]):
+        w = weights[k]
+        if w > 0.0:
+            acc += w * noise[k, t]
+    plan[t] = plan[t] + acc
+
+
+@wp.kernel
+def smooth_shift_kernel(
+    plan: wp.array(dtype=wp.spatial_vector),
+    filter_matrix: wp.array2d(dtype=float),
+    tail: int,
+    smoothed: wp.array(dtype=wp.spatial_vector),
+):
+    """smoothed[r] = clip(sum_j A[r, j] X_j) for X = [U_0..U_{T-1}, tail] (one thread per row r).
+
+    Row 0 is the command, rows 1..T the next plan; A is Savitzky-Golay or the identity.
+    """
+    r = wp.tid()
+    horizon = plan.shape[0]
+    last = wp.spatial_vector()
+    if tail == TAIL_HOLD:
+        last = plan[horizon - 1]
+    acc = filter_matrix[r, horizon] * last
+    for j in range(horizon):
+        acc += filter_matrix[r, j] * plan[j]
+    for i in range(6):
+        acc[i] = wp.clamp(acc[i], -1.0, 1.0)
+    smoothed[r] = acc
+
+
+@wp.kernel
+def commit_kernel(
+    smoothed: wp.array(dtype=wp.spatial_vector),
+    action_scale: wp.spatial_vector,
+    plan: wp.array(dtype=wp.spatial_vector),
+    out: wp.array(dtype=float),
+    seed: wp.array(dtype=int),
+):
+    """plan <- smoothed[1..T]; out[command] <- smoothed[0] in physical units; next seed (one thread per t)."""
+    t = wp.tid()
+    plan[t] = smoothed[t + 1]
+    if t == 0:
+        u = wp.cw_mul(smoothed[0], action_scale)
+        for i in range(6):
+            out[OUT_COMMAND + i] = u[i]
+        seed[0] = seed[0] + 1

@@ -1,0 +1,92 @@
+"""The one-launch MPPI rollout: noise, integration and cost of every sampled trajectory."""
+
+import warp as wp
+
+from .costs import CostWeights, Obstacle, in_collision, stage_cost, terminal_cost
+from .dynamics import VehicleModel, integrate, state_position, vec13
+
+
+@wp.struct
+class Sampling:
+    """Sampling and action parameters of the rollout (actions normalised to [-1, 1])."""
+
+    noise_std: wp.spatial_vector  # per-axis std of eps, normalised units
+    control_weight: wp.spatial_vector  # lambda * Sigma^-1 = temperature / noise_std^2
+    action_scale: wp.spatial_vector  # physical wrench per unit action (N, N m)
+    dt: float  # s
+    method: int  # integrator id
+
+
+@wp.func
+def sample_noise(seed: int, sample: int, step: int, horizon: int, std: wp.spatial_vector):
+    """eps[sample, step]: six normals keyed by (seed, sample, step), three Box-Muller pairs."""
+    rng = wp.rand_init(seed, sample * horizon + step)
+    z = wp.spatial_vector()
+    for i in range(3):
+        r = wp.sqrt(-2.0 * wp.log(1.0 - wp.randf(rng)))  # 1 - U in (0, 1]: log is finite
+        a = 6.283185307179586 * wp.randf(rng)
+        z[2 * i] = r * wp.cos(a)
+        z[2 * i + 1] = r * wp.sin(a)
+    return wp.cw_mul(z, std)
+
+
+@wp.func
+def clip_action(a: wp.spatial_vector):
+    out = a
+    for i in range(6):
+        out[i] = wp.clamp(a[i], -1.0, 1.0)
+    return out
+
+
+@wp.kernel
+def rollout_kernel(
+    model: VehicleModel,
+    weights: CostWeights,
+    sampling: Sampling,
+    x0: wp.array(dtype=vec13),
+    goal: wp.array(dtype=vec13),
+    plan: wp.array(dtype=wp.spatial_vector),
+    seed: wp.array(dtype=int),
+    obstacles: wp.array(dtype=Obstacle),
+    store_positions: int,
+    costs: wp.array(dtype=float),
+    noise: wp.array2d(dtype=wp.spatial_vector),
+    collided: wp.array(dtype=int),
+    positions: wp.array2d(dtype=wp.vec3),
+):
+    """Sample k: S_k = sum_t [q(x_t) + lambda U_t^T Sigma^-1 eps_kt] + phi(x_T); +inf on collision.
+
+    A sample stops at its first collision. Writes costs[k], noise[k, :] (up to the collision),
+    collided[k] and, if ``store_positions``, positions[k, 0..T] (held at the collision point).
+    """
+    k = wp.tid()
+    horizon = plan.shape[0]
+    x = x0[0]
+    g = goal[0]
+    s = seed[0]
+    total = float(0.0)
+    hit = int(0)
+    if store_positions != 0:
+        positions[k, 0] = state_position(x)
+    for t in range(horizon):
+        eps = sample_noise(s, k, t, horizon, sampling.noise_std)
+        noise[k, t] = eps
+        u_mean = plan[t]
+        tau = wp.cw_mul(clip_action(u_mean + eps), sampling.action_scale)
+        x = integrate(model, x, tau, sampling.dt, sampling.method)
+        p = state_position(x)
+        if store_positions != 0:
+            positions[k, t + 1] = p
+        total += stage_cost(x, g, weights) + wp.dot(wp.cw_mul(sampling.control_weight, u_mean), eps)
+        if in_collision(obstacles, p, weights.vehicle_radius) != 0:
+            hit = 1
+            if store_positions != 0:
+                for r in range(t + 2, horizon + 1):
+                    positions[k, r] = p
+            break
+    if hit == 0:
+        total += terminal_cost(x, g, weights)
+    else:
+        total = wp.inf
+    costs[k] = total
+    collided[k] = hit

@@ -1,0 +1,340 @@
+"""MPPI rollout costs, collisions, weights, smoothing, determinism, closed loop and bad input."""
+
+import numpy as np
+import pytest
+import reference as ref
+import scipy.signal
+import warp as wp
+
+from kernels import costs as kcosts
+from kernels import reduce
+from warp_mppi import rexrov2
+from warp_mppi.controller import MPPIConfig, MPPIController, make_goal, savgol_matrix
+from warp_mppi.obstacles import Cylinder, Sphere, clearance
+from warp_mppi.sim import Simulator
+
+START = make_goal([0.0, 0.0, -50.0])
+FORWARD = make_goal([10.0, 0.0, -50.0])
+
+
+def controller(**kw):
+    obstacles = kw.pop("obstacles", ())
+    return MPPIController(MPPIConfig(**kw), rexrov2("controller"), FORWARD, obstacles)
+
+
+# -- costs -----------------------------------------------------------------------------------------
+
+
+def quat_angle(q, g):
+    d = abs(np.dot(q, g)) / (np.linalg.norm(q) * np.linalg.norm(g))
+    return np.arccos(np.clip(2 * d * d - 1, -1, 1))
+
+
+def reference_costs(ctl, x0, plan, noise, samples):
+    cfg, v = ctl.config, ctl.vehicle
+    q, qt = np.array(cfg.state_weights), np.array(cfg.terminal_weights)
+    lim, std = np.array(cfg.action_limits), np.array(cfg.noise_std)
+    goal = ctl.goal
+
+    def err(x):
+        return np.concatenate([x[:3] - goal[:3], [quat_angle(x[3:7], goal[3:7])], x[7:] - goal[7:]])
+
+    out = []
+    for k in samples:
+        x, total = x0.copy(), 0.0
+        for t in range(cfg.horizon):
+            eps = noise[k, t]
+            tau = np.clip(plan[t] + eps, -1, 1) * lim
+            x = ref.step(v, x, tau, cfg.dt, cfg.integrator)
+            e = err(x)
+            total += e @ (q * e) + cfg.temperature * plan[t] @ (eps / std**2)
+            if clearance(ctl.obstacles, x[:3]) <= 0.0:
+                total = np.inf
+                break
+        if np.isfinite(total):
+            e = err(x)
+            total += e @ (qt * e)
+        out.append(total)
+    return np.array(out)
+
+
+@pytest.mark.parametrize("with_obstacles", [False, True])
+def test_rollout_costs_match_reference(with_obstacles):
+    obstacles = [Cylinder([1.6, -5.0, -50.0], [1.6, 5.0, -50.0], 0.4), Sphere([0.5, 0.0, -50.8], 0.3)]
+    ctl = controller(samples=64, noise_std=0.3, obstacles=obstacles if with_obstacles else ())
+    x0 = START.copy()
+    x0[7:10] = [0.6, 0.1, 0.0]  # moving towards the cylinder
+    ctl.command(x0)  # first call: plan becomes non-zero, so the control cost is exercised next
+    plan = ctl.plan / np.array(ctl.config.action_limits)
+    ctl.command(x0)
+    got = ctl.costs
+    want = reference_costs(ctl, x0, plan, ctl.noise, range(16))
+    assert np.all(np.isinf(got[:16]) == np.isinf(want))
+    finite = np.isfinite(want)
+    assert finite.sum() >= 4
+    np.testing.assert_allclose(got[:16][finite], want[finite], rtol=1e-3)
+    if with_obstacles:
+        assert 0 < np.sum(np.isinf(got)) < 64
+        assert ctl.info.collided == np.sum(np.isinf(got))
+
+
+def test_angle_error_has_no_nan_for_nearly_equal_quaternions():
+    q = np.array([1e-4, -2e-4, 0.0, 1.0])
+    x = START.copy()
+    x[3:7] = q / np.linalg.norm(q)
+    ctl = controller(samples=8, horizon=2)
+    ctl.set_goal(x)  # |<q, q_g>| rounds to 1 in float32
+    u = ctl.command(x)
+    assert np.all(np.isfinite(ctl.costs)) and np.all(np.isfinite(u))
+
+
+# -- collisions ------------------------------------------------------------------------------------
+
+
+def kernel_distances(obstacles, points):
+    rows = []
+    for ob in obstacles:
+        o = kcosts.Obstacle()
+        if isinstance(ob, Cylinder):
+            o.kind, o.p1, o.p2 = int(kcosts.CYLINDER), wp.vec3(*ob.p1), wp.vec3(*ob.p2)
+        else:
+            o.kind, o.p1, o.p2 = int(kcosts.SPHERE), wp.vec3(*ob.center), wp.vec3(*ob.center)
+        o.radius = ob.radius
+        rows.append(o)
+    obs = wp.array(rows, dtype=kcosts.Obstacle, device="cpu")
+    pts = wp.array(np.asarray(points, np.float32), dtype=wp.vec3, device="cpu")
+    out = wp.zeros((len(points), len(rows)), dtype=float, device="cpu")
+    wp.launch(kcosts.obstacle_distance_kernel, dim=(len(points), len(rows)), inputs=[obs, pts], outputs=[out])
+    return out.numpy()
+
+
+VERTICAL = Cylinder([0, 0, 0], [0, 0, 4], 1.0)
+
+
+@pytest.mark.parametrize(
+    "point, distance",
+    [
+        ([0.0, 0.0, 2.0], -1.0),  # on the axis: penetration = radius
+        ([0.5, 0.0, 2.0], -0.5),
+        ([2.0, 0.0, 2.0], 1.0),  # beside
+        ([1.0, 0.0, 2.0], 0.0),  # tangent to the side
+        ([0.0, 0.0, 5.5], 1.5),  # beyond the top cap
+        ([0.0, 0.0, -0.25], 0.25),  # beyond the bottom cap
+        ([2.0, 0.0, 6.0], np.hypot(1.0, 2.0)),  # beyond the rim
+        ([0.5, 0.0, 0.1], -0.1),  # inside near the bottom cap
+    ],
+)
+def test_cylinder_distance_analytic(point, distance):
+    assert kernel_distances([VERTICAL], [point])[0, 0] == pytest.approx(distance, abs=1e-6)
+    assert VERTICAL.distance(point) == pytest.approx(distance, abs=1e-12)
+
+
+def test_oblique_cylinder_and_sphere():
+    axis = np.array([1.0, 1.0, 1.0]) / np.sqrt(3)
+    cyl = Cylinder([1.0, 2.0, 3.0], np.array([1.0, 2.0, 3.0]) + 3 * axis, 0.5)
+    normal = np.cross(axis, [1.0, 0, 0])
+    normal /= np.linalg.norm(normal)
+    mid = np.array([1.0, 2.0, 3.0]) + 1.5 * axis
+    d = kernel_distances([cyl, Sphere([0, 0, 0], 2.0)], [mid + 0.8 * normal, mid + 0.2 * normal, [0, 0, 3.0]])
+    np.testing.assert_allclose(d[:, 0], [0.3, -0.3, cyl.distance([0, 0, 3.0])], atol=1e-5)
+    np.testing.assert_allclose(d[2, 1], 1.0, atol=1e-6)
+
+
+def test_collision_agrees_with_brute_force_sampling():
+    rng = np.random.default_rng(5)
+    cyl = Cylinder([-1.0, 0.5, -2.0], [2.0, -1.0, 1.5], 0.8)
+    # brute force: a dense point cloud of the solid cylinder; a query point collides if it is within
+    # the cloud's spacing of some cloud point
+    e = cyl.p2 - cyl.p1
+    a = e / np.linalg.norm(e)
+    u = np.cross(a, [0, 0, 1.0])
+    u /= np.linalg.norm(u)
+    w = np.cross(a, u)
+    s, r, th = np.meshgrid(np.linspace(0, 1, 60), np.linspace(0, 1, 12), np.linspace(0, 2 * np.pi, 48))
+    cloud = (
+        cyl.p1
+        + s.reshape(-1, 1) * e
+        + (cyl.radius * r.reshape(-1, 1)) * (np.cos(th).reshape(-1, 1) * u + np.sin(th).reshape(-1, 1) * w)
+    )
+    pts = rng.uniform(-3, 3, (400, 3))
+    d = kernel_distances([cyl], pts)[:, 0]
+    nearest = np.array([np.min(np.linalg.norm(cloud - p, axis=1)) for p in pts])
+    clear = np.abs(d) > 0.15  # skip points within the cloud's resolution of the surface
+    assert np.all((d[clear] <= 0) == (nearest[clear] < 0.1))
+    outside = d > 0.15
+    np.testing.assert_allclose(d[outside], nearest[outside], atol=0.1)
+
+
+# -- reduction -------------------------------------------------------------------------------------
+
+
+def run_weights(costs, temperature=0.06, normalize=True):
+    c = wp.array(np.asarray(costs, np.float32), dtype=float, device="cpu")
+    hits = wp.zeros(len(costs), dtype=int, device="cpu")
+    w = wp.zeros(len(costs), dtype=float, device="cpu")
+    out = wp.zeros(reduce.OUT_SIZE, dtype=float, device="cpu")
+    wp.launch(reduce.weights_kernel, dim=1, inputs=[c, hits, temperature, int(normalize)], outputs=[w, out])
+    return w.numpy(), out.numpy()
+
+
+def softmin(costs, lam, normalize):
+    c = np.asarray(costs, float)
+    fin = np.isfinite(c)
+    s = c - c[fin].min()
+    if normalize and c[fin].max() > c[fin].min():
+        s = s / (c[fin].max() - c[fin].min())
+    w = np.where(fin, np.exp(-np.where(fin, s, 0) / lam), 0.0)
+    return w / w.sum()
+
+
+@pytest.mark.parametrize("normalize", [True, False])
+def test_weights_match_numpy_softmin(normalize):
+    costs = np.random.default_rng(1).uniform(100, 101, 500)
+    costs[[3, 70]] = np.inf
+    w, out = run_weights(costs, 0.06 if normalize else 0.5, normalize)
+    want = softmin(costs, 0.06 if normalize else 0.5, normalize)
+    np.testing.assert_allclose(w, want, rtol=1e-4, atol=1e-9)
+    assert out[reduce.OUT_ESS] == pytest.approx(1 / np.sum(want**2), rel=1e-4)
+    assert out[reduce.OUT_INFEASIBLE] == 2 and out[reduce.OUT_STATUS] == 0
+
+
+def test_weights_all_but_one_infinite_and_all_infinite():
+    w, out = run_weights([np.inf, 5.0, np.inf, np.nan])
+    np.testing.assert_array_equal(w, [0, 1, 0, 0])
+    assert out[reduce.OUT_ESS] == 1.0
+    w, out = run_weights([np.inf, np.inf, np.nan])
+    np.testing.assert_array_equal(w, 0.0)
+    assert out[reduce.OUT_STATUS] == 1.0 and out[reduce.OUT_INFEASIBLE] == 3
+
+
+def test_savgol_matrix_matches_scipy_filter():
+    x = np.random.default_rng(2).normal(size=(26, 6))
+    a = savgol_matrix(26, 25, 5)
+    np.testing.assert_allclose(a @ x, scipy.signal.savgol_filter(x, 25, 5, axis=0, mode="nearest"), atol=1e-10)
+    a = savgol_matrix(11, 7, 2)
+    np.testing.assert_allclose(a @ x[:11], scipy.signal.savgol_filter(x[:11], 7, 2, axis=0, mode="nearest"), atol=1e-10)
+
+
+def test_smoothing_reduces_plan_roughness():
+    rough, smooth = (controller(samples=256, smoothing=s, noise_std=0.3) for s in (None, (25, 5)))
+    for ctl in (rough, smooth):
+        for _ in range(3):
+            ctl.command(START)
+    tv = [np.sum(np.abs(np.diff(c.plan, axis=0))) for c in (rough, smooth)]
+    assert tv[1] < 0.5 * tv[0]
+
+
+# -- determinism, limits, degenerate ---------------------------------------------------------------
+
+
+def commands(seed, n=5):
+    ctl = controller(samples=128, seed=seed)
+    return np.array([ctl.command(START) for _ in range(n)])
+
+
+def test_same_seed_same_commands_different_seed_differs():
+    a, b, c = commands(3), commands(3), commands(4)
+    np.testing.assert_array_equal(a, b)
+    assert not np.allclose(a, c)
+
+
+def test_reset_restarts_the_sequence():
+    ctl = controller(samples=128, seed=9)
+    first = [ctl.command(START) for _ in range(3)]
+    ctl.reset()
+    np.testing.assert_array_equal(first, [ctl.command(START) for _ in range(3)])
+
+
+def test_commands_stay_within_limits_with_huge_noise():
+    ctl = controller(samples=256, noise_std=5.0, temperature=10.0)
+    lim = np.array(ctl.config.action_limits)
+    for _ in range(5):
+        u = ctl.command(START)
+        assert np.all(np.abs(u) <= lim) and np.all(np.isfinite(u))
+    assert np.all(np.abs(ctl.plan) <= lim + 1e-6)
+
+
+def test_all_samples_colliding_keeps_plan_and_warns():
+    ctl = controller(samples=64, obstacles=[Sphere([0, 0, -50], 5.0)])
+    with pytest.warns(RuntimeWarning, match="finite cost"):
+        u = ctl.command(START)
+    assert ctl.info.all_infeasible and ctl.info.collided == 64
+    np.testing.assert_array_equal(u, 0.0)
+    assert np.all(np.isfinite(ctl.weights)) and np.all(ctl.weights == 0)
+
+
+# -- closed loop -----------------------------------------------------------------------------------
+
+
+def closed_loop(ctl, seconds=40.0):
+    sim = Simulator(rexrov2("plant", "neutral"))
+    sim.reset(START)
+    x, path = START, []
+    for _ in range(int(round(seconds / 0.1))):
+        x = sim.step(ctl.command(x), 0.1)[0]
+        path.append(x)
+    return np.array(path)
+
+
+def test_closed_loop_forward_reaches_goal_without_overshoot():
+    path = closed_loop(controller())
+    assert np.linalg.norm(path[-1, :3] - FORWARD[:3]) < 0.2
+    assert path[:, 0].max() - 10.0 < 0.2
+
+
+def test_closed_loop_goes_round_a_cylinder_across_the_path():
+    wall = Cylinder([5.0, -1.5, -50.0], [5.0, 1.5, -50.0], 1.0)  # lying across the path
+    ctl = controller(obstacles=[wall])
+    path = closed_loop(ctl, 60.0)
+    assert np.linalg.norm(path[-1, :3] - FORWARD[:3]) < 0.2
+    assert np.min(wall.distance(path[:, :3])) > 0.0
+
+
+# -- bad input -------------------------------------------------------------------------------------
+
+BAD_CONFIG = [
+    ({"samples": 0}, ValueError, "samples"),
+    ({"samples": 2.5}, TypeError, "samples"),
+    ({"horizon": 0}, ValueError, "horizon"),
+    ({"temperature": 0.0}, ValueError, "temperature"),
+    ({"temperature": float("nan")}, ValueError, "temperature"),
+    ({"dt": -0.1}, ValueError, "dt"),
+    ({"noise_std": 0.0}, ValueError, "noise_std"),
+    ({"noise_std": [0.1, 0.1]}, ValueError, "noise_std"),
+    ({"state_weights": [-1] + [1] * 9}, ValueError, "state_weights"),
+    ({"terminal_weights": [1] * 9}, ValueError, "terminal_weights"),
+    ({"action_limits": [0] * 6}, ValueError, "action_limits"),
+    ({"smoothing": (24, 3)}, ValueError, "window"),
+    ({"smoothing": (27, 3)}, ValueError, "window"),
+    ({"smoothing": (7, 7)}, ValueError, "order"),
+    ({"integrator": "verlet"}, ValueError, "integrator"),
+    ({"tail": "random"}, ValueError, "tail"),
+    ({"vehicle_radius": -1.0}, ValueError, "vehicle_radius"),
+    ({"seed": -3}, ValueError, "seed"),
+]
+
+
+@pytest.mark.parametrize("fields, error, word", BAD_CONFIG)
+def test_bad_config_is_rejected(fields, error, word):
+    with pytest.raises(error, match=word):
+        MPPIConfig(**fields)
+
+
+@pytest.mark.parametrize(
+    "make, error, word",
+    [
+        (lambda: Cylinder([0, 0, 0], [0, 0, 1], 0.0), ValueError, "radius"),
+        (lambda: Cylinder([0, 0, 0], [0, 0, 0], 1.0), ValueError, "p1 and p2"),
+        (lambda: Cylinder([0, 0], [0, 0, 1], 1.0), ValueError, "p1"),
+        (lambda: Sphere([0, 0, np.nan], 1.0), ValueError, "center"),
+        (lambda: controller(obstacles=["rock"]), TypeError, "obstacles"),
+        (lambda: controller().set_goal(np.full(13, np.nan)), ValueError, "goal"),
+        (lambda: controller().set_goal(np.zeros(13)), ValueError, "goal"),
+        (lambda: controller().command(np.full(13, np.nan)), ValueError, "state"),
+        (lambda: controller().command(np.zeros(7)), ValueError, "state"),
+        (lambda: MPPIController({"samples": 10}, rexrov2("controller"), FORWARD), TypeError, "config"),
+    ],
+)
+def test_bad_controller_input_is_rejected(make, error, word):
+    with pytest.raises(error, match=word):
+        make()

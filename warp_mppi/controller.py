@@ -1,0 +1,404 @@
+"""MPPI controller: configuration, device buffers and the command loop.
+
+One :meth:`MPPIController.command` is five Warp launches on preallocated buffers, replayed as a
+CUDA graph on GPUs:
+
+1. ``rollout_kernel`` (dim K): noise, integration, stage/control/collision/terminal costs;
+2. ``weights_kernel``: softmin weights, ESS, cost statistics;
+3. ``update_kernel`` (dim T): U += sum_k w_k eps_k;
+4. ``smooth_shift_kernel`` (dim T+1): Savitzky-Golay (or identity) over [U; tail], clipped;
+5. ``commit_kernel`` (dim T): shifted plan, physical command, next seed.
+
+Then one copy of a 14-float array brings the command and statistics to the host.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+from collections.abc import Sequence
+
+import numpy as np
+import scipy.signal
+import warp as wp
+
+from kernels import costs as kcosts
+from kernels import dynamics, reduce, rollout
+
+from . import _wp
+from .obstacles import Cylinder, Sphere, check_obstacles
+from .vehicles import ACTION_LIMITS, Vehicle
+
+PAPER_STATE_WEIGHTS = (10.0, 10.0, 10.0, 100.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0)
+TAILS = ("zeros", "hold")
+
+
+def _vector(name: str, value, n: int, *, allow_zero: bool) -> tuple[float, ...]:
+    a = np.array(value, dtype=np.float64).ravel() if np.ndim(value) else np.full(n, float(value))
+    if a.shape != (n,):
+        raise ValueError(f"{name} must be a scalar or a sequence of {n} numbers, got shape {np.shape(value)}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite")
+    if allow_zero and np.any(a < 0.0):
+        raise ValueError(f"{name} must be >= 0, got {a.tolist()}")
+    if not allow_zero and np.any(a <= 0.0):
+        raise ValueError(f"{name} must be > 0, got {a.tolist()}")
+    return tuple(float(v) for v in a)
+
+
+def _integer(name: str, value, low: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{name} must be an integer >= {low}, got {value!r}")
+    if value < low:
+        raise ValueError(f"{name} must be an integer >= {low}, got {value}")
+    return int(value)
+
+
+@dataclasses.dataclass(frozen=True)
+class MPPIConfig:
+    """MPPI parameters, validated at construction (ValueError/TypeError naming the field).
+
+    Attributes:
+        samples: K, sampled trajectories per command (>= 1).
+        horizon: T, steps per trajectory (>= 1).
+        dt: prediction step (s, > 0); the command period.
+        temperature: lambda (> 0). With ``normalize_costs`` it acts on costs scaled to [0, 1].
+        noise_std: std of the action noise per axis in normalised action units (fraction of
+            ``action_limits``), scalar or 6 values, > 0.
+        state_weights: diagonal Q (10) of e = [p - p_g (3); theta (1); nu - nu_g (6)], >= 0.
+        terminal_weights: diagonal weights (10) of the terminal cost, >= 0; None = 100 x the pose part
+            of ``state_weights`` and zero on velocity, as the paper's code.
+        action_limits: symmetric wrench limits (6) in N and N m, > 0.
+        integrator: "euler", "rk2" (Heun) or "rk4" for the prediction model.
+        smoothing: (window, order) of a Savitzky-Golay filter over the plan (window odd,
+            <= horizon + 1, order < window), or None for no smoothing.
+        tail: how the step appended after the shift starts: "zeros" or "hold" (repeat the last).
+        normalize_costs: scale costs to [0, 1] before the softmin (paper's code).
+        control_cost: include lambda U^T Sigma^-1 eps in the rollout cost.
+        vehicle_radius: the vehicle is a sphere of this radius (m, >= 0) for collisions.
+        seed: RNG seed (>= 0).
+        device: Warp device, "cpu" or "cuda[:N]".
+        store_rollouts: keep the K x (T+1) sampled positions for inspection and recording.
+    """
+
+    samples: int = 2000
+    horizon: int = 25
+    dt: float = 0.1
+    temperature: float = 0.06
+    noise_std: float | Sequence[float] = 0.25
+    state_weights: Sequence[float] = PAPER_STATE_WEIGHTS
+    terminal_weights: Sequence[float] | None = None
+    action_limits: Sequence[float] = tuple(ACTION_LIMITS)
+    integrator: str = "rk2"
+    smoothing: tuple[int, int] | None = None
+    tail: str = "zeros"
+    normalize_costs: bool = True
+    control_cost: bool = True
+    vehicle_radius: float = 0.0
+    seed: int = 0
+    device: str = "cpu"
+    store_rollouts: bool = False
+
+    def __post_init__(self):
+        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
+        set_("samples", _integer("samples", self.samples, 1))
+        set_("horizon", _integer("horizon", self.horizon, 1))
+        set_("seed", _integer("seed", self.seed, 0))
+        set_("dt", _wp.positive("dt", self.dt))
+        set_("temperature", _wp.positive("temperature", self.temperature))
+        set_("noise_std", _vector("noise_std", self.noise_std, 6, allow_zero=False))
+        set_("state_weights", _vector("state_weights", self.state_weights, 10, allow_zero=True))
+        if self.terminal_weights is None:
+            set_("terminal_weights", tuple(100.0 * w for w in self.state_weights[:4]) + (0.0,) * 6)
+        set_("terminal_weights", _vector("terminal_weights", self.terminal_weights, 10, allow_zero=True))
+        set_("action_limits", _vector("action_limits", self.action_limits, 6, allow_zero=False))
+        _wp.integrator_id(self.integrator)
+        if self.tail not in TAILS:
+            raise ValueError(f"tail must be one of {', '.join(TAILS)}; got {self.tail!r}")
+        if not np.isfinite(self.vehicle_radius) or self.vehicle_radius < 0:
+            raise ValueError(f"vehicle_radius must be a finite number >= 0 (m), got {self.vehicle_radius!r}")
+        if self.smoothing is not None:
+            try:
+                window, order = (int(v) for v in self.smoothing)
+            except (TypeError, ValueError) as exc:
+                raise TypeError(f"smoothing must be (window, order) or None, got {self.smoothing!r}") from exc
+            if window % 2 == 0 or window < 3 or window > self.horizon + 1:
+                raise ValueError(
+                    f"smoothing window must be odd and in [3, horizon + 1 = {self.horizon + 1}], got {window}"
+                )
+            if not 0 <= order < window:
+                raise ValueError(f"smoothing order must be in [0, window - 1 = {window - 1}], got {order}")
+            set_("smoothing", (window, order))
+
+    def replace(self, **changes) -> MPPIConfig:
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+
+def savgol_matrix(length: int, window: int, order: int) -> np.ndarray:
+    """(length, length) matrix A with A @ x == scipy.signal.savgol_filter(x, window, order, mode="nearest")."""
+    coeffs = scipy.signal.savgol_coeffs(window, order, use="dot")
+    half = window // 2
+    a = np.zeros((length, length))
+    for i in range(length):
+        for j, c in enumerate(coeffs):
+            a[i, min(max(i - half + j, 0), length - 1)] += c
+    return a
+
+
+def make_goal(position, quat=(0.0, 0.0, 0.0, 1.0), twist=(0.0,) * 6) -> np.ndarray:
+    """A 13-vector goal state from a position (m), a xyzw quaternion and a body twist."""
+    return np.concatenate([np.asarray(position, float), np.asarray(quat, float), np.asarray(twist, float)])
+
+
+def check_goal(goal) -> np.ndarray:
+    """``goal`` as a (13,) float64 state with a unit quaternion; ValueError naming ``goal`` otherwise."""
+    g = _wp.as_states(goal, name="goal")
+    if g.shape[0] != 1:
+        raise ValueError(f"goal must be a single 13-vector state, got {g.shape[0]} rows")
+    return g[0]
+
+
+@dataclasses.dataclass(frozen=True)
+class StepInfo:
+    """Statistics of the last command: ESS, costs, infeasible and collided sample counts, status."""
+
+    ess: float
+    eta: float
+    min_cost: float
+    mean_cost: float
+    max_cost: float
+    infeasible: int
+    collided: int
+    all_infeasible: bool
+
+
+class MPPIController:
+    """Model predictive path integral controller on Warp.
+
+    Args:
+        config: an :class:`MPPIConfig`.
+        vehicle: the prediction model, normally ``rexrov2("controller")``.
+        goal: desired state (13,) [p (m); q xyzw; nu body (m/s, rad/s)].
+        obstacles: sequence of :class:`~warp_mppi.obstacles.Cylinder` / :class:`Sphere`.
+        current: constant world-frame current (3,) m/s known to the prediction model, or None.
+
+    Lifecycle: ``__init__`` validates and allocates every buffer; :meth:`command` only launches;
+    :meth:`reset` zeroes the plan and restarts the seed; :meth:`set_goal` / :meth:`set_obstacles`
+    change the task between commands.
+    """
+
+    def __init__(self, config: MPPIConfig, vehicle: Vehicle, goal, obstacles=(), *, current=None):
+        if not isinstance(config, MPPIConfig):
+            raise TypeError(f"config must be an MPPIConfig, got {type(config).__name__}")
+        self.config = cfg = config
+        self.vehicle = vehicle
+        self.device = dev = _wp.resolve_device(cfg.device)
+        self._model = _wp.vehicle_model(vehicle, current)
+        goal = check_goal(goal)
+        K, T = cfg.samples, cfg.horizon
+        limits = np.array(cfg.action_limits)
+        std = np.array(cfg.noise_std)
+
+        w = kcosts.CostWeights()
+        q, qt = cfg.state_weights, cfg.terminal_weights
+        w.stage_position, w.stage_angle, w.stage_twist = wp.vec3(*q[:3]), q[3], wp.spatial_vector(*q[4:])
+        w.terminal_position, w.terminal_angle = wp.vec3(*qt[:3]), qt[3]
+        w.terminal_twist = wp.spatial_vector(*qt[4:])
+        w.vehicle_radius = cfg.vehicle_radius
+        self._weights_struct = w
+
+        s = rollout.Sampling()
+        s.noise_std = wp.spatial_vector(*std)
+        s.control_weight = wp.spatial_vector(*(cfg.temperature / std**2 if cfg.control_cost else np.zeros(6)))
+        s.action_scale = wp.spatial_vector(*limits)
+        s.dt = cfg.dt
+        s.method = _wp.integrator_id(cfg.integrator)
+        self._sampling = s
+        self._action_scale = wp.spatial_vector(*limits)
+        self._limits = limits
+
+        with wp.ScopedDevice(dev):
+            self._x0 = wp.zeros(1, dtype=dynamics.vec13)
+            self._goal = wp.array(goal[None].astype(np.float32), dtype=dynamics.vec13)
+            self._plan = wp.zeros(T, dtype=wp.spatial_vector)
+            self._smoothed = wp.zeros(T + 1, dtype=wp.spatial_vector)
+            self._seed = wp.array([cfg.seed], dtype=int)
+            self._costs = wp.zeros(K, dtype=float)
+            self._sample_weights = wp.zeros(K, dtype=float)
+            self._collided = wp.zeros(K, dtype=int)
+            self._noise = wp.zeros((K, T), dtype=wp.spatial_vector)
+            shape = (K, T + 1) if cfg.store_rollouts else (1, 1)
+            self._positions = wp.zeros(shape, dtype=wp.vec3)
+            self._out = wp.zeros(reduce.OUT_SIZE, dtype=float)
+            a = savgol_matrix(T + 1, *cfg.smoothing) if cfg.smoothing else np.eye(T + 1)
+            self._filter = wp.array(a.astype(np.float32), dtype=float)
+        self._tail = int(reduce.TAIL_HOLD if cfg.tail == "hold" else reduce.TAIL_ZEROS)
+        self._host_out = wp.zeros(reduce.OUT_SIZE, dtype=float, device="cpu", pinned=dev.is_cuda)
+        self.set_obstacles(obstacles)
+        self._goal_state = goal
+        self._graph = None
+        self._calls = 0
+        self._warned = False
+        self._info: StepInfo | None = None
+
+    # -- task ------------------------------------------------------------------------------------
+
+    def set_goal(self, goal) -> None:
+        """Change the desired state (13,); the plan is kept (warm start)."""
+        g = check_goal(goal)
+        self._goal.assign(g[None].astype(np.float32))
+        self._goal_state = g
+
+    @property
+    def goal(self) -> np.ndarray:
+        return self._goal_state.copy()
+
+    def set_obstacles(self, obstacles) -> None:
+        """Replace the obstacles (sequence of Cylinder / Sphere)."""
+        items = check_obstacles(obstacles)
+        rows = []
+        for ob in items:
+            o = kcosts.Obstacle()
+            if isinstance(ob, Cylinder):
+                o.kind, o.p1, o.p2 = int(kcosts.CYLINDER), wp.vec3(*ob.p1), wp.vec3(*ob.p2)
+            else:
+                o.kind, o.p1, o.p2 = int(kcosts.SPHERE), wp.vec3(*ob.center), wp.vec3(*ob.center)
+            o.radius = ob.radius
+            rows.append(o)
+        self._obstacles = wp.array(rows, dtype=kcosts.Obstacle, device=self.device)
+        self.obstacles = items
+        self._graph = None  # the obstacle buffer changed: capture again
+
+    def reset(self) -> None:
+        """Zero the plan, restart the RNG at ``config.seed`` and clear the statistics."""
+        self._plan.zero_()
+        self._seed.assign(np.array([self.config.seed], dtype=np.int32))
+        self._out.zero_()
+        self._info = None
+        self._warned = False
+
+    # -- optimisation ----------------------------------------------------------------------------
+
+    def _launch_all(self) -> None:
+        cfg, dev = self.config, self.device
+        wp.launch(
+            rollout.rollout_kernel,
+            dim=cfg.samples,
+            inputs=[
+                self._model, self._weights_struct, self._sampling, self._x0, self._goal, self._plan,
+                self._seed, self._obstacles, int(cfg.store_rollouts),
+            ],
+            outputs=[self._costs, self._noise, self._collided, self._positions],
+            device=dev,
+        )  # fmt: skip
+        wp.launch(
+            reduce.weights_kernel,
+            dim=1,
+            inputs=[self._costs, self._collided, cfg.temperature, int(cfg.normalize_costs)],
+            outputs=[self._sample_weights, self._out],
+            device=dev,
+        )
+        wp.launch(
+            reduce.update_kernel,
+            dim=cfg.horizon,
+            inputs=[self._sample_weights, self._noise, self._out],
+            outputs=[self._plan],
+            device=dev,
+        )
+        wp.launch(
+            reduce.smooth_shift_kernel,
+            dim=cfg.horizon + 1,
+            inputs=[self._plan, self._filter, self._tail],
+            outputs=[self._smoothed],
+            device=dev,
+        )
+        wp.launch(
+            reduce.commit_kernel,
+            dim=cfg.horizon,
+            inputs=[self._smoothed, self._action_scale],
+            outputs=[self._plan, self._out, self._seed],
+            device=dev,
+        )
+
+    def command(self, state) -> np.ndarray:
+        """One MPPI iteration from the measured ``state`` (13,); returns the body wrench (6,) in N, N m.
+
+        The wrench is finite and within ``config.action_limits``. A non-finite state raises ValueError.
+        If no sample has a finite cost, the plan is not updated, its clipped first action is returned,
+        :attr:`info` reports ``all_infeasible`` and a RuntimeWarning is issued once.
+        """
+        x = _wp.as_states(state, name="state")
+        if x.shape[0] != 1:
+            raise ValueError(f"state must be a single 13-vector, got {x.shape[0]} rows")
+        self._x0.assign(x.astype(np.float32))
+        if self.device.is_cuda:
+            if self._graph is None and self._calls > 0:
+                with wp.ScopedCapture(device=self.device) as capture:
+                    self._launch_all()
+                self._graph = capture.graph
+            if self._graph is not None:
+                wp.capture_launch(self._graph)
+            else:
+                self._launch_all()
+        else:
+            self._launch_all()
+        self._calls += 1
+        wp.copy(self._host_out, self._out)
+        if self.device.is_cuda:
+            wp.synchronize_device(self.device)
+        out = self._host_out.numpy()
+        self._info = StepInfo(
+            ess=float(out[reduce.OUT_ESS]),
+            eta=float(out[reduce.OUT_ETA]),
+            min_cost=float(out[reduce.OUT_MIN_COST]),
+            mean_cost=float(out[reduce.OUT_MEAN_COST]),
+            max_cost=float(out[reduce.OUT_MAX_COST]),
+            infeasible=int(out[reduce.OUT_INFEASIBLE]),
+            collided=int(out[reduce.OUT_COLLIDED]),
+            all_infeasible=bool(out[reduce.OUT_STATUS] != 0.0),
+        )
+        if self._info.all_infeasible and not self._warned:
+            warnings.warn(
+                "MPPI: no sampled trajectory has a finite cost (all collide or overflow); "
+                "keeping the previous plan",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+            self._warned = True
+        u = np.array(out[:6], dtype=np.float64)
+        return np.clip(np.nan_to_num(u, nan=0.0), -self._limits, self._limits)
+
+    # -- inspection ------------------------------------------------------------------------------
+
+    @property
+    def info(self) -> StepInfo | None:
+        """Statistics of the last :meth:`command`, or None before the first."""
+        return self._info
+
+    @property
+    def plan(self) -> np.ndarray:
+        """(T, 6) planned wrenches (N, N m) for the next T steps, after the shift."""
+        return self._plan.numpy().astype(np.float64) * self._limits
+
+    @property
+    def costs(self) -> np.ndarray:
+        """(K,) rollout costs of the last command (+inf for collisions)."""
+        return self._costs.numpy().astype(np.float64)
+
+    @property
+    def weights(self) -> np.ndarray:
+        """(K,) normalised sample weights of the last command."""
+        return self._sample_weights.numpy().astype(np.float64)
+
+    @property
+    def noise(self) -> np.ndarray:
+        """(K, T, 6) normalised action noise of the last command."""
+        return self._noise.numpy().astype(np.float64)
+
+    @property
+    def rollout_positions(self) -> np.ndarray:
+        """(K, T+1, 3) sampled positions of the last command (needs ``config.store_rollouts``)."""
+        if not self.config.store_rollouts:
+            raise RuntimeError("rollout positions are kept only with MPPIConfig(store_rollouts=True)")
+        return self._positions.numpy().astype(np.float64)
