@@ -90,3 +90,19 @@ def rollout_kernel(
         total = wp.inf
     costs[k] = total
     collided[k] = hit
+
+
+@wp.kernel
+def plan_rollout_kernel(
+    model: VehicleModel,
+    sampling: Sampling,
+    x0: wp.array(dtype=vec13),
+    plan: wp.array(dtype=wp.spatial_vector),
+    states: wp.array(dtype=vec13),
+):
+    """The noise-free plan integrated from x0 (launch with dim=1): states[0..T]."""
+    x = x0[0]
+    states[0] = x
+    for t in range(plan.shape[0]):
+        x = integrate(model, x, wp.cw_mul(clip_action(plan[t]), sampling.action_scale), sampling.dt, sampling.method)
+        states[t + 1] = x

@@ -220,6 +220,8 @@ class MPPIController:
 
         with wp.ScopedDevice(dev):
             self._x0 = wp.zeros(1, dtype=dynamics.vec13)
+            self._predict_x0 = wp.zeros(1, dtype=dynamics.vec13)
+            self._predicted = wp.zeros(T + 1, dtype=dynamics.vec13)
             self._goal = wp.array(goal[None].astype(np.float32), dtype=dynamics.vec13)
             self._plan = wp.zeros(T, dtype=wp.spatial_vector)
             self._smoothed = wp.zeros(T + 1, dtype=wp.spatial_vector)
@@ -380,6 +382,19 @@ class MPPIController:
     def plan(self) -> np.ndarray:
         """(T, 6) planned wrenches (N, N m) for the next T steps, after the shift."""
         return self._plan.numpy().astype(np.float64) * self._limits
+
+    def predict(self, state) -> np.ndarray:
+        """(T+1, 13) states of the current plan integrated by the prediction model from ``state`` (13,)."""
+        x = _wp.as_states(state, name="state")
+        self._predict_x0.assign(x[:1].astype(np.float32))
+        wp.launch(
+            rollout.plan_rollout_kernel,
+            dim=1,
+            inputs=[self._model, self._sampling, self._predict_x0, self._plan],
+            outputs=[self._predicted],
+            device=self.device,
+        )
+        return self._predicted.numpy().astype(np.float64)
 
     @property
     def costs(self) -> np.ndarray:

@@ -1,0 +1,199 @@
+"""Rerun recordings of closed-loop runs: vehicle, obstacles, sampled rollouts, plan, path and plots.
+
+Entity layout (timelines ``step`` and ``sim_time``)::
+
+    world/obstacles/{i}         Cylinders3D / Ellipsoids3D (static)
+    world/goals                 Points3D of the waypoints (static)
+    world/vehicle               Transform3D; world/vehicle/hull Boxes3D 2.6 x 1.5 x 1.6 m (static)
+    world/path                  LineStrips3D of the executed path
+    world/plan                  LineStrips3D of the plan rolled out by the prediction model (MPPI)
+    world/rollouts              LineStrips3D of sampled rollouts coloured by weight (MPPI)
+    plots/error/position        Scalars x y z (m)
+    plots/error/angle           Scalars roll pitch yaw (rad)
+    plots/wrench                Scalars X Y Z K M N (N, N m)
+    plots/thrust                Scalars per thruster (N)
+    plots/cost                  Scalars min, mean rollout cost (MPPI)
+    plots/ess                   Scalars effective sample size (MPPI)
+    plots/compute_ms            Scalars time per command (ms)
+
+Rerun is imported only when a :class:`Recorder` is made.
+"""
+
+from __future__ import annotations
+
+import pathlib
+
+import numpy as np
+
+from .obstacles import Cylinder
+from .scenario import Scenario, axis_errors
+
+HULL_SIZE = (2.6, 1.5, 1.6)  # m, RexROV2 bounding box (length, width, height)
+
+
+def _z_to(axis: np.ndarray) -> np.ndarray:
+    """xyzw quaternion rotating +z onto the unit vector ``axis``."""
+    z = np.array([0.0, 0.0, 1.0])
+    c = np.cross(z, axis)
+    d = float(np.dot(z, axis))
+    if d < -1.0 + 1e-9:
+        return np.array([1.0, 0.0, 0.0, 0.0])
+    q = np.array([c[0], c[1], c[2], 1.0 + d])
+    return q / np.linalg.norm(q)
+
+
+def _weight_colors(weights: np.ndarray) -> np.ndarray:
+    """RGBA (n, 4) uint8 from weights: dark blue (low) to yellow (best), grey for weight 0."""
+    w = weights / max(float(np.max(weights)), 1e-30)
+    s = np.sqrt(np.clip(w, 0.0, 1.0))
+    rgb = np.stack([40 + 215 * s, 60 + 170 * s, 160 - 130 * s], axis=1)
+    alpha = 60 + 195 * s
+    out = np.concatenate([rgb, alpha[:, None]], axis=1).astype(np.uint8)
+    out[weights <= 0.0] = (120, 120, 120, 50)
+    return out
+
+
+class Recorder:
+    """Writes one run into ``path`` (.rrd) on its own ``rr.RecordingStream``.
+
+    Args:
+        path: output file; FileExistsError if it exists and not ``force``.
+        scenario: the :class:`~warp_mppi.scenario.Scenario` (obstacles and goals are logged static).
+        rollouts: sampled rollouts to log per step (the best always included), >= 0.
+        force: overwrite an existing file.
+        application_id: Rerun application id.
+
+    Use as a context manager, or call :meth:`close`; the file is a valid recording of every step
+    logged so far even if the run is interrupted.
+    """
+
+    def __init__(self, path, scenario: Scenario, *, rollouts: int = 64, force: bool = False, application_id="warp_mppi"):
+        import rerun as rr
+        import rerun.blueprint as rrb
+
+        self.path = pathlib.Path(path)
+        if self.path.exists() and not force:
+            raise FileExistsError(f"{self.path} exists; use --force (force=True) to overwrite it")
+        if self.path.suffix != ".rrd":
+            raise ValueError(f"recording path must end in .rrd, got {str(self.path)!r}")
+        if isinstance(rollouts, bool) or not isinstance(rollouts, (int, np.integer)) or rollouts < 0:
+            raise ValueError(f"rollouts must be an integer >= 0, got {rollouts!r}")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.rr = rr
+        self.rollouts = int(rollouts)
+        self.scenario = scenario
+        self.rec = rr.RecordingStream(application_id, recording_id=f"{scenario.name}-{scenario.buoyancy}")
+        blueprint = rrb.Blueprint(
+            rrb.Horizontal(
+                rrb.Spatial3DView(origin="world", name="3D"),
+                rrb.Vertical(
+                    *(
+                        rrb.TimeSeriesView(origin=f"plots/{p}", name=p)
+                        for p in ("error/position", "error/angle", "wrench", "thrust", "cost", "ess")
+                    )
+                ),
+                column_shares=[3, 2],
+            ),
+            collapse_panels=True,
+        )
+        self.rec.save(self.path, default_blueprint=blueprint)
+        self._path_points: list[np.ndarray] = []
+        self._log_static()
+        self._log_state(0, 0.0, scenario.start)
+
+    def _log_static(self) -> None:
+        rr, rec = self.rr, self.rec
+        rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        for i, ob in enumerate(self.scenario.obstacles):
+            if isinstance(ob, Cylinder):
+                axis = ob.p2 - ob.p1
+                length = float(np.linalg.norm(axis))
+                rec.log(
+                    f"world/obstacles/{i}",
+                    rr.Cylinders3D(
+                        lengths=[length], radii=[ob.radius], centers=[(ob.p1 + ob.p2) / 2],
+                        quaternions=[_z_to(axis / length)], colors=[(200, 80, 60, 160)],
+                    ),
+                    static=True,
+                )  # fmt: skip
+            else:
+                rec.log(
+                    f"world/obstacles/{i}",
+                    rr.Ellipsoids3D(centers=[ob.center], half_sizes=[[ob.radius] * 3], colors=[(200, 80, 60, 160)]),
+                    static=True,
+                )
+        goals = np.array([w[:3] for w in self.scenario.waypoints])
+        rec.log("world/goals", rr.Points3D(goals, radii=0.15, colors=[(60, 200, 90)]), static=True)
+        rec.log(
+            "world/vehicle/hull",
+            rr.Boxes3D(half_sizes=[np.array(HULL_SIZE) / 2], colors=[(240, 200, 40)], fill_mode="solid"),
+            static=True,
+        )
+        names = {
+            "error/position": ["x", "y", "z"],
+            "error/angle": ["roll", "pitch", "yaw"],
+            "wrench": ["X", "Y", "Z", "K", "M", "N"],
+            "thrust": [f"thruster {i}" for i in range(6)],
+            "cost": ["min", "mean"],
+            "ess": ["ESS"],
+            "compute_ms": ["ms"],
+        }
+        for entity, labels in names.items():
+            rec.log(f"plots/{entity}", rr.SeriesLines(names=labels), static=True)
+
+    def _set_time(self, step: int, sim_time: float) -> None:
+        self.rec.set_time("step", sequence=step)
+        self.rec.set_time("sim_time", duration=sim_time)
+
+    def _log_state(self, step: int, sim_time: float, state: np.ndarray) -> None:
+        rr, rec = self.rr, self.rec
+        self._set_time(step, sim_time)
+        rec.log("world/vehicle", rr.Transform3D(translation=state[:3], quaternion=state[3:7]))
+        self._path_points.append(np.array(state[:3], dtype=np.float32))
+        rec.log("world/path", rr.LineStrips3D([np.array(self._path_points)], colors=[(240, 200, 40)]))
+
+    def log_step(self, step: int, sim_time: float, state, command, thrusts, controller, compute_ms: float) -> None:
+        """Log control step ``step`` (0-based), ending at ``sim_time`` (s) in plant ``state`` (13,)."""
+        from .controller import MPPIController
+
+        rr, rec = self.rr, self.rec
+        state = np.asarray(state, float)
+        self._log_state(step + 1, sim_time, state)
+        err = axis_errors(state[None], controller.goal)[0]
+        rec.log("plots/error/position", rr.Scalars(err[:3]))
+        rec.log("plots/error/angle", rr.Scalars(err[3:]))
+        rec.log("plots/wrench", rr.Scalars(np.asarray(command, float)))
+        rec.log("plots/thrust", rr.Scalars(np.asarray(thrusts, float)))
+        rec.log("plots/compute_ms", rr.Scalars([compute_ms]))
+        if not isinstance(controller, MPPIController) or controller.info is None:
+            return
+        info = controller.info
+        rec.log("plots/ess", rr.Scalars([info.ess]))
+        if np.isfinite(info.min_cost):
+            rec.log("plots/cost", rr.Scalars([info.min_cost, info.mean_cost]))
+        rec.log("world/plan", rr.LineStrips3D([controller.predict(state)[:, :3]], colors=[(80, 220, 255)], radii=0.04))
+        if self.rollouts and controller.config.store_rollouts:
+            w = controller.weights
+            k = len(w)
+            n = min(self.rollouts, k)
+            best = int(np.argmax(w))
+            others = np.linspace(0, k - 1, n, dtype=int)
+            idx = np.unique(np.concatenate([[best], others]))[:n]
+            if best not in idx:
+                idx[-1] = best
+            pos = controller.rollout_positions[idx]
+            rec.log("world/rollouts", rr.LineStrips3D(pos, colors=_weight_colors(w[idx]), radii=0.01))
+
+    def close(self) -> None:
+        """Flush and close the file (idempotent)."""
+        if self.rec is not None:
+            self.rec.flush()
+            self.rec.disconnect()
+            self.rec = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
