@@ -6,26 +6,9 @@ Prints a Markdown table of median and p95 milliseconds per command.
 """
 
 import argparse
-import time
 
 import numpy as np
-
-from warp_mppi import rexrov2
-from warp_mppi.controller import MPPIConfig, MPPIController, make_goal
-
-
-def time_commands(cfg: MPPIConfig, repeats: int) -> np.ndarray:
-    ctl = MPPIController(cfg, rexrov2("controller"), make_goal([10.0, 0.0, -50.0]))
-    state = make_goal([0.0, 0.0, -50.0])
-    state[7] = 0.3
-    for _ in range(3):  # load modules, capture the CUDA graph
-        ctl.command(state)
-    times = np.empty(repeats)
-    for i in range(repeats):
-        t0 = time.perf_counter()
-        ctl.command(state)
-        times[i] = time.perf_counter() - t0
-    return times * 1e3
+from vs_pytorch_mppi import warp_times  # same directory
 
 
 def main():
@@ -40,8 +23,7 @@ def main():
     print("|---:|---:|---:|---:|---:|---:|")
     for horizon in args.horizons:
         for k in args.samples:
-            cfg = MPPIConfig(samples=k, horizon=horizon, device=args.device)
-            ms = time_commands(cfg, args.repeats)
+            ms = warp_times(args.device, k, horizon, args.repeats)
             med = float(np.median(ms))
             print(
                 f"| {k} | {horizon} | {med:.3f} | {np.percentile(ms, 95):.3f} | {1e3 / med:.0f} "

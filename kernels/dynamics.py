@@ -80,7 +80,8 @@ def spatial_bottom(a: wp.spatial_vector):
 @wp.func
 def restoring_wrench(model: VehicleModel, q: wp.quat):
     """Gravity plus buoyancy as a body-frame wrench (N, N m) for body->world rotation ``q``."""
-    up_b = wp.quat_rotate_inv(q, wp.vec3(0.0, 0.0, 1.0))
+    # R(q)^T e_z: the third row of R(q)
+    up_b = wp.vec3(2.0 * (q[0] * q[2] - q[1] * q[3]), 2.0 * (q[1] * q[2] + q[0] * q[3]), 1.0 - 2.0 * (q[0] * q[0] + q[1] * q[1]))
     m = wp.cross(model.r_b * model.buoyancy - model.r_g * model.weight, up_b)
     f = model.net_buoyancy * up_b
     return wp.spatial_vector(f[0], f[1], f[2], m[0], m[1], m[2])

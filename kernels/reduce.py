@@ -83,6 +83,107 @@ def weights_kernel(
     out[OUT_MAX_COST] = hi
 
 
+BLOCK = wp.constant(256)  # threads per block of the GPU reductions
+
+
+@wp.kernel
+def weights_block_kernel(
+    costs: wp.array(dtype=float),
+    collided: wp.array(dtype=int),
+    temperature: float,
+    normalize: int,
+    weights: wp.array(dtype=float),
+    out: wp.array(dtype=float),
+):
+    """GPU version of :func:`weights_kernel`: one block of BLOCK threads, strided loops and tile
+    reductions (launch with dim=BLOCK, block_dim=BLOCK)."""
+    lane = wp.tid()
+    n = costs.shape[0]
+    lo = float(wp.inf)
+    hi = float(-wp.inf)
+    part = float(0.0)
+    fin = int(0)
+    hits = int(0)
+    for k in range(lane, n, BLOCK):
+        c = costs[k]
+        hits += collided[k]
+        if wp.isfinite(c):
+            lo = wp.min(lo, c)
+            hi = wp.max(hi, c)
+            part += c
+            fin += 1
+    beta = wp.tile_min(wp.tile(lo))[0]
+    top = wp.tile_max(wp.tile(hi))[0]
+    total = wp.tile_sum(wp.tile(part))[0]
+    finite = wp.tile_sum(wp.tile(fin))[0]
+    hit_count = wp.tile_sum(wp.tile(hits))[0]
+    if finite == 0:
+        for k in range(lane, n, BLOCK):
+            weights[k] = 0.0
+        if lane == 0:
+            out[OUT_INFEASIBLE] = float(n)
+            out[OUT_COLLIDED] = float(hit_count)
+            out[OUT_STATUS] = 1.0
+            out[OUT_ESS] = 0.0
+            out[OUT_ETA] = 0.0
+            out[OUT_MIN_COST] = wp.inf
+            out[OUT_MEAN_COST] = wp.inf
+            out[OUT_MAX_COST] = wp.inf
+        return
+    scale = 1.0 / temperature
+    if normalize != 0 and top > beta:
+        scale = scale / (top - beta)
+    part_eta = float(0.0)
+    for k in range(lane, n, BLOCK):
+        c = costs[k]
+        w = float(0.0)
+        if wp.isfinite(c):
+            w = wp.exp(-(c - beta) * scale)
+        weights[k] = w
+        part_eta += w
+    eta = wp.tile_sum(wp.tile(part_eta))[0]
+    part_sq = float(0.0)
+    for k in range(lane, n, BLOCK):
+        w = weights[k] / eta
+        weights[k] = w
+        part_sq += w * w
+    sq = wp.tile_sum(wp.tile(part_sq))[0]
+    if lane == 0:
+        out[OUT_INFEASIBLE] = float(n - finite)
+        out[OUT_COLLIDED] = float(hit_count)
+        out[OUT_STATUS] = 0.0
+        out[OUT_ESS] = 1.0 / sq
+        out[OUT_ETA] = eta
+        out[OUT_MIN_COST] = beta
+        out[OUT_MEAN_COST] = total / float(finite)
+        out[OUT_MAX_COST] = top
+
+
+@wp.kernel
+def update_block_kernel(
+    weights: wp.array(dtype=float),
+    noise: wp.array2d(dtype=wp.spatial_vector),
+    out: wp.array(dtype=float),
+    plan: wp.array(dtype=wp.spatial_vector),
+):
+    """GPU version of :func:`update_kernel`: block t sums step t over K with BLOCK threads
+    (launch with dim=T*BLOCK, block_dim=BLOCK)."""
+    i = wp.tid()
+    t = i // BLOCK
+    lane = i - t * BLOCK
+    if out[OUT_STATUS] != 0.0:
+        return
+    acc = wp.spatial_vector()
+    for k in range(lane, weights.shape[0], BLOCK):
+        acc += weights[k] * noise[t, k]
+    total = wp.tile_sum(wp.tile(acc), axis=1)
+    if lane == 0:
+        u = plan[t]
+        for j in range(6):
+            u[j] = u[j] + total[j]
+        plan[t] = u
+
+
 @wp.kernel
 def update_kernel(
     weights: wp.array(dtype=float),
@@ -90,7 +191,7 @@ def update_kernel(
     out: wp.array(dtype=float),
     plan: wp.array(dtype=wp.spatial_vector),
 ):
-    """U_t += sum_k w_k eps_kt (one thread per step t); skipped when no cost was finite."""
+    """U_t += sum_k w_k eps_tk (one thread per step t); skipped when no cost was finite."""
     t = wp.tid()
     if out[OUT_STATUS] != 0.0:
         return
@@ -98,7 +199,7 @@ def update_kernel(
     for k in range(weights.shape[0]):
         w = weights[k]
         if w > 0.0:
-            acc += w * noise[k, t]
+            acc += w * noise[t, k]
     plan[t] = plan[t] + acc
 
 

@@ -18,16 +18,49 @@ class Sampling:
 
 
 @wp.func
+def centered_normal_quantile(q: float):
+    """Inverse standard-normal CDF at p = 0.5 + q, q in (-0.5, 0.5): Wichura's AS241 PPND7
+    (|error| < 1e-6). Taking q keeps the tail argument 0.5 - |q| exact in float32 near p = 1.
+
+    The central 85 % needs one rational polynomial and no transcendental function.
+    """
+    if wp.abs(q) <= 0.425:
+        r = 0.180625 - q * q
+        num = ((59.109374720 * r + 159.29113202) * r + 50.434271938) * r + 3.3871327179
+        den = ((67.187563600 * r + 78.757757664) * r + 17.895169469) * r + 1.0
+        return q * num / den
+    r = wp.sqrt(-wp.log(0.5 - wp.abs(q)))
+    z = float(0.0)
+    if r <= 5.0:
+        r -= 1.6
+        z = (((0.17023821103 * r + 1.3067284816) * r + 2.7568153900) * r + 1.4234372777) / (
+            (0.12021132975 * r + 0.73700164250) * r + 1.0
+        )
+    else:
+        r -= 5.0
+        z = (((0.017337203997 * r + 0.42868294337) * r + 3.0812263860) * r + 6.6579051150) / (
+            (0.012258202635 * r + 0.24197894225) * r + 1.0
+        )
+    if q < 0.0:
+        z = -z
+    return z
+
+
+@wp.func
 def sample_noise(seed: int, sample: int, step: int, horizon: int, std: wp.spatial_vector):
-    """eps[sample, step]: six normals keyed by (seed, sample, step), three Box-Muller pairs."""
+    """eps[sample, step]: six normals keyed by (seed, sample, step) by inversion of uniform draws."""
     rng = wp.rand_init(seed, sample * horizon + step)
     z = wp.spatial_vector()
-    for i in range(3):
-        r = wp.sqrt(-2.0 * wp.log(1.0 - wp.randf(rng)))  # 1 - U in (0, 1]: log is finite
-        a = 6.283185307179586 * wp.randf(rng)
-        z[2 * i] = r * wp.cos(a)
-        z[2 * i + 1] = r * wp.sin(a)
+    for i in range(6):
+        # randf is a multiple of 2^-24 in [0, 1 - 2^-24]: q is exact and lies in [-0.5 + 2^-25, 0.5 - 2^-25]
+        z[i] = centered_normal_quantile((wp.randf(rng) - 0.5) + 2.9802322e-8)
     return wp.cw_mul(z, std)
+
+
+@wp.kernel
+def normal_quantile_kernel(q: wp.array(dtype=float), out: wp.array(dtype=float)):
+    i = wp.tid()
+    out[i] = centered_normal_quantile(q[i])
 
 
 @wp.func
@@ -49,6 +82,7 @@ def rollout_kernel(
     seed: wp.array(dtype=int),
     obstacles: wp.array(dtype=Obstacle),
     store_positions: int,
+    sample_offset: int,
     costs: wp.array(dtype=float),
     noise: wp.array2d(dtype=wp.spatial_vector),
     collided: wp.array(dtype=int),
@@ -56,10 +90,11 @@ def rollout_kernel(
 ):
     """Sample k: S_k = sum_t [q(x_t) + lambda U_t^T Sigma^-1 eps_kt] + phi(x_T); +inf on collision.
 
-    A sample stops at its first collision. Writes costs[k], noise[k, :] (up to the collision),
+    A sample stops at its first collision. Writes costs[k], noise[:, k] (up to the collision),
     collided[k] and, if ``store_positions``, positions[k, 0..T] (held at the collision point).
+    Thread i handles sample k = i + ``sample_offset`` (several launches may split K).
     """
-    k = wp.tid()
+    k = wp.tid() + sample_offset
     horizon = plan.shape[0]
     x = x0[0]
     g = goal[0]
@@ -70,7 +105,7 @@ def rollout_kernel(
         positions[k, 0] = state_position(x)
     for t in range(horizon):
         eps = sample_noise(s, k, t, horizon, sampling.noise_std)
-        noise[k, t] = eps
+        noise[t, k] = eps
         u_mean = plan[t]
         tau = wp.cw_mul(clip_action(u_mean + eps), sampling.action_scale)
         x = integrate(model, x, tau, sampling.dt, sampling.method)

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import reference as ref
 import scipy.signal
+import scipy.special
 import warp as wp
 
 from kernels import costs as kcosts
@@ -338,3 +339,32 @@ def test_bad_config_is_rejected(fields, error, word):
 def test_bad_controller_input_is_rejected(make, error, word):
     with pytest.raises(error, match=word):
         make()
+
+
+def test_normal_quantile_matches_scipy():
+    from kernels import rollout
+
+    q = np.concatenate([np.linspace(-0.5 + 2**-25, 0.5 - 2**-25, 20001), 0.5 - 2.0 ** -np.arange(2, 26)])
+    q = q.astype(np.float32)
+    out = wp.zeros(len(q), dtype=float, device="cpu")
+    wp.launch(rollout.normal_quantile_kernel, dim=len(q), inputs=[wp.array(q, dtype=float, device="cpu")], outputs=[out])
+    want = scipy.special.ndtri(0.5 + q.astype(np.float64))
+    assert np.all(np.isfinite(out.numpy()))
+    assert np.max(np.abs(out.numpy() - want) / np.maximum(1.0, np.abs(want))) < 2e-6
+
+
+def test_noise_statistics():
+    ctl = controller(samples=4000, noise_std=[0.1, 0.2, 0.3, 0.1, 0.2, 0.3])
+    ctl.command(START)
+    eps = ctl.noise.reshape(-1, 6)
+    np.testing.assert_allclose(eps.std(axis=0), [0.1, 0.2, 0.3, 0.1, 0.2, 0.3], rtol=0.01)
+    np.testing.assert_allclose(eps.mean(axis=0), 0.0, atol=0.003)
+    assert abs(np.corrcoef(eps[:, 0], eps[:, 1])[0, 1]) < 0.01
+
+
+def test_thread_count_does_not_change_results():
+    a = controller(samples=999, threads=1)
+    b = controller(samples=999, threads=3)
+    for _ in range(3):
+        np.testing.assert_array_equal(a.command(START), b.command(START))
+    np.testing.assert_array_equal(a.costs, b.costs)

@@ -14,7 +14,9 @@ Then one copy of a 14-float array brings the command and statistics to the host.
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
+import os
 import warnings
 from collections.abc import Sequence
 
@@ -79,6 +81,8 @@ class MPPIConfig:
         seed: RNG seed (>= 0).
         device: Warp device, "cpu" or "cuda[:N]".
         store_rollouts: keep the K x (T+1) sampled positions for inspection and recording.
+        threads: CPU only: concurrent rollout launches over slices of K (Warp releases the GIL during
+            CPU launches); None picks min(cores, K // 500, 8). Results do not depend on it.
     """
 
     samples: int = 2000
@@ -98,12 +102,16 @@ class MPPIConfig:
     seed: int = 0
     device: str = "cpu"
     store_rollouts: bool = False
+    threads: int | None = None
 
     def __post_init__(self):
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
         set_("samples", _integer("samples", self.samples, 1))
         set_("horizon", _integer("horizon", self.horizon, 1))
         set_("seed", _integer("seed", self.seed, 0))
+        if self.threads is None:
+            set_("threads", max(1, min(os.cpu_count() or 1, self.samples // 500, 8)))
+        set_("threads", min(_integer("threads", self.threads, 1), self.samples))
         set_("dt", _wp.positive("dt", self.dt))
         set_("temperature", _wp.positive("temperature", self.temperature))
         set_("noise_std", _vector("noise_std", self.noise_std, 6, allow_zero=False))
@@ -218,8 +226,13 @@ class MPPIController:
         self._action_scale = wp.spatial_vector(*limits)
         self._limits = limits
 
+        # Host staging: pinned on CUDA so the graph copies in and out; on CPU the device arrays are host.
+        self._host_x0 = wp.zeros(1, dtype=dynamics.vec13, device="cpu", pinned=dev.is_cuda)
+        self._host_out = wp.zeros(reduce.OUT_SIZE, dtype=float, device="cpu", pinned=dev.is_cuda)
+        self._host_x0_np = self._host_x0.numpy().view(np.float32).reshape(13)
+        self._host_out_np = self._host_out.numpy()
         with wp.ScopedDevice(dev):
-            self._x0 = wp.zeros(1, dtype=dynamics.vec13)
+            self._x0 = wp.zeros(1, dtype=dynamics.vec13) if dev.is_cuda else self._host_x0
             self._predict_x0 = wp.zeros(1, dtype=dynamics.vec13)
             self._predicted = wp.zeros(T + 1, dtype=dynamics.vec13)
             self._goal = wp.array(goal[None].astype(np.float32), dtype=dynamics.vec13)
@@ -229,14 +242,21 @@ class MPPIController:
             self._costs = wp.zeros(K, dtype=float)
             self._sample_weights = wp.zeros(K, dtype=float)
             self._collided = wp.zeros(K, dtype=int)
-            self._noise = wp.zeros((K, T), dtype=wp.spatial_vector)
+            self._noise = wp.zeros((T, K), dtype=wp.spatial_vector)
             shape = (K, T + 1) if cfg.store_rollouts else (1, 1)
             self._positions = wp.zeros(shape, dtype=wp.vec3)
-            self._out = wp.zeros(reduce.OUT_SIZE, dtype=float)
+            self._out = wp.zeros(reduce.OUT_SIZE, dtype=float) if dev.is_cuda else self._host_out
             a = savgol_matrix(T + 1, *cfg.smoothing) if cfg.smoothing else np.eye(T + 1)
             self._filter = wp.array(a.astype(np.float32), dtype=float)
         self._tail = int(reduce.TAIL_HOLD if cfg.tail == "hold" else reduce.TAIL_ZEROS)
-        self._host_out = wp.zeros(reduce.OUT_SIZE, dtype=float, device="cpu", pinned=dev.is_cuda)
+        # CPU: slices of K rolled out concurrently; the first slice runs on the calling thread.
+        bounds = np.linspace(0, K, (1 if dev.is_cuda else cfg.threads) + 1).astype(int)
+        self._slices = [(int(a), int(b - a)) for a, b in zip(bounds[:-1], bounds[1:])]
+        self._pool = (
+            concurrent.futures.ThreadPoolExecutor(len(self._slices) - 1, thread_name_prefix="warp-mppi-rollout")
+            if len(self._slices) > 1
+            else None
+        )
         self.set_obstacles(obstacles)
         self._goal_state = goal
         self._graph = None
@@ -282,32 +302,43 @@ class MPPIController:
 
     # -- optimisation ----------------------------------------------------------------------------
 
-    def _launch_all(self) -> None:
-        cfg, dev = self.config, self.device
+    def _launch_rollout(self, offset: int, count: int) -> None:
+        cfg = self.config
         wp.launch(
             rollout.rollout_kernel,
-            dim=cfg.samples,
+            dim=count,
             inputs=[
                 self._model, self._weights_struct, self._sampling, self._x0, self._goal, self._plan,
-                self._seed, self._obstacles, int(cfg.store_rollouts),
+                self._seed, self._obstacles, int(cfg.store_rollouts), offset,
             ],
             outputs=[self._costs, self._noise, self._collided, self._positions],
-            device=dev,
+            device=self.device,
         )  # fmt: skip
-        wp.launch(
-            reduce.weights_kernel,
-            dim=1,
-            inputs=[self._costs, self._collided, cfg.temperature, int(cfg.normalize_costs)],
-            outputs=[self._sample_weights, self._out],
-            device=dev,
-        )
-        wp.launch(
-            reduce.update_kernel,
-            dim=cfg.horizon,
-            inputs=[self._sample_weights, self._noise, self._out],
-            outputs=[self._plan],
-            device=dev,
-        )
+
+    def _launch_all(self) -> None:
+        cfg, dev = self.config, self.device
+        if dev.is_cuda:
+            wp.copy(self._x0, self._host_x0)
+        if self._pool is None or self._calls == 0:  # the first call loads the module: no concurrency
+            for offset, count in self._slices:
+                self._launch_rollout(offset, count)
+        else:
+            futures = [self._pool.submit(self._launch_rollout, *sl) for sl in self._slices[1:]]
+            self._launch_rollout(*self._slices[0])
+            for f in futures:
+                f.result()
+        weight_inputs = [self._costs, self._collided, cfg.temperature, int(cfg.normalize_costs)]
+        weight_outputs = [self._sample_weights, self._out]
+        update_inputs = [self._sample_weights, self._noise, self._out]
+        if dev.is_cuda:
+            block = int(reduce.BLOCK)
+            wp.launch(reduce.weights_block_kernel, dim=block, inputs=weight_inputs, outputs=weight_outputs,
+                      block_dim=block, device=dev)  # fmt: skip
+            wp.launch(reduce.update_block_kernel, dim=cfg.horizon * block, inputs=update_inputs,
+                      outputs=[self._plan], block_dim=block, device=dev)  # fmt: skip
+        else:
+            wp.launch(reduce.weights_kernel, dim=1, inputs=weight_inputs, outputs=weight_outputs, device=dev)
+            wp.launch(reduce.update_kernel, dim=cfg.horizon, inputs=update_inputs, outputs=[self._plan], device=dev)
         wp.launch(
             reduce.smooth_shift_kernel,
             dim=cfg.horizon + 1,
@@ -322,6 +353,8 @@ class MPPIController:
             outputs=[self._plan, self._out, self._seed],
             device=dev,
         )
+        if dev.is_cuda:
+            wp.copy(self._host_out, self._out)
 
     def command(self, state) -> np.ndarray:
         """One MPPI iteration from the measured ``state`` (13,); returns the body wrench (6,) in N, N m.
@@ -333,7 +366,7 @@ class MPPIController:
         x = _wp.as_states(state, name="state")
         if x.shape[0] != 1:
             raise ValueError(f"state must be a single 13-vector, got {x.shape[0]} rows")
-        self._x0.assign(x.astype(np.float32))
+        self._host_x0_np[:] = x[0]
         if self.device.is_cuda:
             if self._graph is None and self._calls > 0:
                 with wp.ScopedCapture(device=self.device) as capture:
@@ -343,13 +376,11 @@ class MPPIController:
                 wp.capture_launch(self._graph)
             else:
                 self._launch_all()
+            wp.synchronize_device(self.device)
         else:
             self._launch_all()
         self._calls += 1
-        wp.copy(self._host_out, self._out)
-        if self.device.is_cuda:
-            wp.synchronize_device(self.device)
-        out = self._host_out.numpy()
+        out = self._host_out_np
         self._info = StepInfo(
             ess=float(out[reduce.OUT_ESS]),
             eta=float(out[reduce.OUT_ETA]),
@@ -409,7 +440,7 @@ class MPPIController:
     @property
     def noise(self) -> np.ndarray:
         """(K, T, 6) normalised action noise of the last command."""
-        return self._noise.numpy().astype(np.float64)
+        return self._noise.numpy().astype(np.float64).transpose(1, 0, 2)
 
     @property
     def rollout_positions(self) -> np.ndarray:

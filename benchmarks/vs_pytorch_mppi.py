@@ -1,0 +1,191 @@
+"""warp_mppi against pytorch_mppi on the same RexROV2 control step, in one run.
+
+Times a full ``MPPIController.command()`` (rollouts, reduction, update, smoothing, command to the host)
+and ``pytorch_mppi.MPPI.command()`` with the same controller model (diagonal RexROV2, RK2, dt 0.1 s)
+written in torch below, the same stage/terminal costs, K samples and horizon T. Then sweeps K and T for
+warp_mppi. Needs the ``bench`` extra (torch, pytorch-mppi) for the comparison rows.
+
+Usage: python benchmarks/vs_pytorch_mppi.py [--device cpu|cuda:0] [--repeats 30]
+       [--samples 500 1000 2000 4000 8000 16384 65536] [--horizons 10 25 50] [--torch-max-samples 8000]
+       [--json PATH]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import platform
+import time
+
+import numpy as np
+
+from warp_mppi import rexrov2
+from warp_mppi.controller import MPPIConfig, MPPIController, make_goal
+
+GOAL = make_goal([10.0, 0.0, -50.0])
+STATE = make_goal([0.0, 0.0, -50.0])
+STATE[7] = 0.3
+
+
+def torch_model(torch, device):
+    """Batched controller model (diagonal RexROV2, as kernels/dynamics.py) and costs, in torch float32."""
+    v = rexrov2("controller")
+    f = dict(device=device, dtype=torch.float32)
+    m_rb = torch.tensor(np.diag(v.mass_rigid_body), **f)
+    m_a = torch.tensor(np.diag(v.added_mass), **f)
+    m_inv = 1.0 / (m_rb + m_a)
+    d_lin = torch.tensor(v.damping_linear, **f)
+    d_quad = torch.tensor(v.damping_quadratic, **f)
+    r_b = torch.tensor(v.r_b, **f)
+    buoy, net = float(v.buoyancy_force), float(v.net_buoyancy)
+    limits = torch.tensor(v.action_limits, **f)
+    cfg = MPPIConfig()
+    q = torch.tensor(cfg.state_weights, **f)
+    qt = torch.tensor(cfg.terminal_weights, **f)
+    goal = torch.tensor(GOAL, **f)
+
+    def deriv(x, tau):
+        quat = x[:, 3:7] / x[:, 3:7].norm(dim=1, keepdim=True)
+        qx, qy, qz, qw = quat.unbind(1)
+        v_lin, w = x[:, 7:10], x[:, 10:13]
+        nu = x[:, 7:13]
+        a = (m_rb + m_a) * nu
+        c_lin = torch.cross(w, a[:, :3], dim=1)
+        c_ang = torch.cross(v_lin, a[:, :3], dim=1) + torch.cross(w, a[:, 3:], dim=1)
+        damp = (d_lin + d_quad * nu.abs()) * nu
+        up = torch.stack([2 * (qx * qz - qy * qw), 2 * (qy * qz + qx * qw), 1 - 2 * (qx * qx + qy * qy)], 1)
+        restoring = torch.cat([net * up, torch.cross(buoy * r_b.expand_as(up), up, dim=1)], 1)
+        nu_dot = m_inv * (tau - torch.cat([c_lin, c_ang], 1) - damp + restoring)
+        # p_dot = R(q) v
+        t = 2 * torch.cross(quat[:, :3], v_lin, dim=1)
+        p_dot = v_lin + qw[:, None] * t + torch.cross(quat[:, :3], t, dim=1)
+        wx, wy, wz = w.unbind(1)
+        q_dot = 0.5 * torch.stack(
+            [qw * wx + qy * wz - qz * wy, qw * wy + qz * wx - qx * wz, qw * wz + qx * wy - qy * wx,
+             -qx * wx - qy * wy - qz * wz], 1)  # fmt: skip
+        return torch.cat([p_dot, q_dot, nu_dot], 1)
+
+    def dynamics(x, u):
+        tau = u.clamp(-1.0, 1.0) * limits
+        k1 = deriv(x, tau)
+        k2 = deriv(x + 0.1 * k1, tau)
+        y = x + 0.05 * (k1 + k2)
+        return torch.cat([y[:, :3], y[:, 3:7] / y[:, 3:7].norm(dim=1, keepdim=True), y[:, 7:]], 1)
+
+    def weighted(x, w):
+        e_p = x[..., :3] - goal[:3]
+        d = (x[..., 3:7] * goal[3:7]).sum(-1).abs().clamp(max=1.0)
+        theta = 2 * torch.acos(d)
+        e_v = x[..., 7:] - goal[7:]
+        return (w[:3] * e_p**2).sum(-1) + w[3] * theta**2 + (w[4:] * e_v**2).sum(-1)
+
+    def running_cost(x, u):
+        return weighted(x, q)
+
+    def terminal_cost(states, actions):
+        return weighted(states[..., -1, :], qt)
+
+    return dynamics, running_cost, terminal_cost
+
+
+def time_calls(fn, repeats: int, sync) -> np.ndarray:
+    for _ in range(3):
+        fn()
+    sync()
+    out = np.empty(repeats)
+    for i in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        sync()
+        out[i] = time.perf_counter() - t0
+    return out * 1e3
+
+
+def warp_times(device: str, k: int, t: int, repeats: int) -> np.ndarray:
+    ctl = MPPIController(MPPIConfig(samples=k, horizon=t, device=device), rexrov2("controller"), GOAL)
+    return time_calls(lambda: ctl.command(STATE), repeats, lambda: None)  # command() returns on the host
+
+
+def torch_times(device: str, k: int, t: int, repeats: int) -> np.ndarray:
+    import torch
+    from pytorch_mppi import MPPI
+
+    dev = torch.device(device)
+    dynamics, running_cost, terminal_cost = torch_model(torch, dev)
+    sigma = torch.eye(6, device=dev) * 0.25**2
+    ctl = MPPI(
+        dynamics, running_cost, 13, sigma, num_samples=k, horizon=t, device=dev, terminal_state_cost=terminal_cost,
+        lambda_=0.06, u_min=-torch.ones(6, device=dev), u_max=torch.ones(6, device=dev),
+    )  # fmt: skip
+    x = torch.tensor(STATE, dtype=torch.float32, device=dev)
+    sync = torch.cuda.synchronize if dev.type == "cuda" else (lambda: None)
+    return time_calls(lambda: ctl.command(x).cpu(), repeats, sync)
+
+
+def row(name, device, k, t, ms, ratio=None):
+    med, p95 = float(np.median(ms)), float(np.percentile(ms, 95))
+    return {"impl": name, "device": device, "K": k, "T": t, "median_ms": med, "p95_ms": p95,
+            "hz": 1e3 / med, "rollout_steps_per_s": k * t / med * 1e3, "ratio": ratio}  # fmt: skip
+
+
+def print_rows(rows):
+    print("| implementation | device | K | T | median ms | p95 ms | Hz | rollout-steps/s | torch / warp |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
+    for r in rows:
+        ratio = "" if r["ratio"] is None else f"{r['ratio']:.1f}x"
+        print(f"| {r['impl']} | {r['device']} | {r['K']} | {r['T']} | {r['median_ms']:.3f} | {r['p95_ms']:.3f} "
+              f"| {r['hz']:.0f} | {r['rollout_steps_per_s']:.3e} | {ratio} |", flush=True)  # fmt: skip
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--repeats", type=int, default=30)
+    ap.add_argument("--samples", type=int, nargs="+", default=[500, 1000, 2000, 4000, 8000, 16384, 65536])
+    ap.add_argument("--horizons", type=int, nargs="+", default=[10, 25, 50])
+    ap.add_argument("--torch-max-samples", type=int, default=8000, help="largest K timed with pytorch_mppi")
+    ap.add_argument("--json", default=None, help="also write the rows as JSON")
+    args = ap.parse_args()
+    print(f"machine: {platform.node()} {platform.processor() or platform.machine()}, device {args.device}")
+    try:
+        import pytorch_mppi  # noqa: F401
+        import torch  # noqa: F401
+
+        have_torch = True
+    except ImportError:
+        have_torch = False
+        print("pytorch_mppi not installed (pip install '.[bench]'): warp_mppi rows only")
+
+    rows = []
+    # headline: K=2000, T=25, both implementations in the same run
+    w = warp_times(args.device, 2000, 25, args.repeats)
+    if have_torch:
+        tt = torch_times(args.device, 2000, 25, max(5, args.repeats // 3))
+        ratio = float(np.median(tt) / np.median(w))
+        rows += [row("warp_mppi", args.device, 2000, 25, w, 1.0), row("pytorch_mppi", args.device, 2000, 25, tt, ratio)]
+    else:
+        rows.append(row("warp_mppi", args.device, 2000, 25, w))
+    print("headline (K=2000, T=25, RK2):")
+    print_rows(rows)
+    sweep = []
+    for t in args.horizons:
+        for k in args.samples:
+            w = warp_times(args.device, k, t, args.repeats)
+            ratio = None
+            if have_torch and t == 25 and k <= args.torch_max_samples:
+                tt = torch_times(args.device, k, t, max(5, args.repeats // 3))
+                ratio = float(np.median(tt) / np.median(w))
+                sweep.append(row("pytorch_mppi", args.device, k, t, tt, ratio))
+            sweep.append(row("warp_mppi", args.device, k, t, w, None if ratio is None else 1.0))
+    print("\nsweep:")
+    print_rows(sweep)
+    if args.json:
+        p = pathlib.Path(args.json)
+        if p.exists():
+            raise SystemExit(f"{p} exists; choose another --json path")
+        p.write_text(json.dumps({"device": args.device, "headline": rows, "sweep": sweep}, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,100 @@
+"""CUDA paths (skipped without a CUDA device): model, simulator and controller against the float64
+reference and against their own invariants; graph replay; steady-state memory."""
+
+import numpy as np
+import pytest
+import reference as ref
+import warp as wp
+
+from warp_mppi import model, rexrov2
+from warp_mppi.controller import MPPIConfig, MPPIController, make_goal
+from warp_mppi.obstacles import Sphere
+from warp_mppi.sim import Simulator
+
+wp.init()
+pytestmark = pytest.mark.skipif(wp.get_cuda_device_count() == 0, reason="needs a CUDA device")
+CUDA = "cuda:0"
+START = make_goal([0.0, 0.0, -50.0])
+GOAL = make_goal([10.0, 0.0, -50.0])
+
+
+def test_cuda_derivative_matches_reference():
+    rng = np.random.default_rng(0)
+    for variant in ("plant", "controller"):
+        v = rexrov2(variant, "stock")
+        x, u = ref.random_states(rng, 500), ref.random_wrenches(rng, 500)
+        got = model.derivative(v, x, u, device=CUDA)
+        want = np.array([ref.derivative(v, a, b) for a, b in zip(x, u)])
+        np.testing.assert_allclose(got[:, 7:], want[:, 7:], rtol=1e-4, atol=1e-5)
+
+
+def test_cuda_simulator_matches_reference_rk4():
+    v = rexrov2("plant", "stock")
+    x = START.copy()
+    x[7:] = [0.5, -0.2, 0.1, 0.05, -0.1, 0.2]
+    u = np.array([800.0, -300, 200, 50, -80, 120])
+    sim = Simulator(v, n_envs=3, thrusters=False, device=CUDA)
+    sim.reset(x)
+    sim.step(u, 0.5)
+    y = x
+    for _ in range(50):
+        y = ref.step(v, y, u, 0.01, "rk4")
+    np.testing.assert_allclose(sim.states, np.tile(y, (3, 1)), atol=5e-5)
+
+
+def test_cuda_controller_graph_replay_is_reproducible():
+    ctl = MPPIController(MPPIConfig(samples=2048, device=CUDA), rexrov2("controller"), GOAL)
+    first = [ctl.command(START) for _ in range(6)]  # call 1 eager, calls 2+ captured and replayed
+    assert ctl._graph is not None
+    ctl.reset()
+    again = [ctl.command(START) for _ in range(6)]
+    np.testing.assert_allclose(first, again, rtol=1e-5, atol=1e-3)
+    lim = np.array(ctl.config.action_limits)
+    assert np.all(np.isfinite(first)) and np.all(np.abs(first) <= lim)
+    w = ctl.weights
+    assert w.sum() == pytest.approx(1.0, rel=1e-4) and ctl.info.ess == pytest.approx(1 / np.sum(w**2), rel=1e-3)
+
+
+def test_cuda_weights_and_update_match_numpy():
+    ctl = MPPIController(MPPIConfig(samples=3000, horizon=12, device=CUDA), rexrov2("controller"), GOAL)
+    ctl.command(START)
+    plan_before = ctl.plan / np.array(ctl.config.action_limits)
+    ctl.command(START)
+    c, w, eps = ctl.costs, ctl.weights, ctl.noise
+    s = (c - c.min()) / (c.max() - c.min())
+    want = np.exp(-s / 0.06)
+    np.testing.assert_allclose(w, want / want.sum(), rtol=2e-3, atol=1e-9)
+    updated = plan_before + np.einsum("k,ktj->tj", w, eps)
+    shifted = np.clip(np.vstack([updated[1:], np.zeros((1, 6))]), -1, 1)
+    np.testing.assert_allclose(ctl.plan / np.array(ctl.config.action_limits), shifted, atol=1e-5)
+
+
+def test_cuda_all_colliding_is_reported():
+    ctl = MPPIController(MPPIConfig(samples=512, device=CUDA), rexrov2("controller"), GOAL, [Sphere(START[:3], 5.0)])
+    with pytest.warns(RuntimeWarning):
+        u = ctl.command(START)
+    assert ctl.info.all_infeasible and np.all(u == 0.0)
+
+
+def test_cuda_closed_loop_forward():
+    ctl = MPPIController(MPPIConfig(device=CUDA), rexrov2("controller"), GOAL)
+    sim = Simulator(rexrov2("plant"), device=CUDA)
+    sim.reset(START)
+    x = START
+    for _ in range(400):
+        x = sim.step(ctl.command(x), 0.1)[0]
+    assert np.linalg.norm(x[:3] - GOAL[:3]) < 0.2
+
+
+def test_cuda_no_allocation_in_steady_state():
+    dev = wp.get_device(CUDA)
+    ctl = MPPIController(MPPIConfig(samples=4096, device=CUDA), rexrov2("controller"), GOAL)
+    for _ in range(3):
+        ctl.command(START)
+    wp.synchronize_device(dev)
+    before = wp.get_mempool_used_mem_current(dev) if wp.is_mempool_enabled(dev) else dev.free_memory
+    for _ in range(200):
+        ctl.command(START)
+    wp.synchronize_device(dev)
+    after = wp.get_mempool_used_mem_current(dev) if wp.is_mempool_enabled(dev) else dev.free_memory
+    assert after == before
