@@ -249,6 +249,11 @@ class MPPIController:
             a = savgol_matrix(T + 1, *cfg.smoothing) if cfg.smoothing else np.eye(T + 1)
             self._filter = wp.array(a.astype(np.float32), dtype=float)
         self._tail = int(reduce.TAIL_HOLD if cfg.tail == "hold" else reduce.TAIL_ZEROS)
+        # CUDA: K threads are few for a GPU; smaller blocks spread them over more multiprocessors.
+        self._rollout_block = 256
+        if dev.is_cuda:
+            per_sm = K // max(1, dev.sm_count)
+            self._rollout_block = int(min(256, max(32, 2 ** int(np.log2(max(per_sm, 1))))))
         # CPU: slices of K rolled out concurrently; the first slice runs on the calling thread.
         bounds = np.linspace(0, K, (1 if dev.is_cuda else cfg.threads) + 1).astype(int)
         self._slices = [(int(a), int(b - a)) for a, b in zip(bounds[:-1], bounds[1:])]
@@ -313,6 +318,7 @@ class MPPIController:
             ],
             outputs=[self._costs, self._noise, self._collided, self._positions],
             device=self.device,
+            block_dim=self._rollout_block,
         )  # fmt: skip
 
     def _launch_all(self) -> None:
