@@ -16,6 +16,8 @@ import pathlib
 import sys
 import tempfile
 
+import numpy as np
+
 from .scenario import CONTROLLERS, SCENARIOS, get_scenario, make_controller, run, summary_line
 from .vehicles import BUOYANCIES
 
@@ -105,7 +107,7 @@ def add_common_arguments(p: argparse.ArgumentParser, *, record: bool = True) -> 
 def run_case(
     scenario_name: str,
     controller: str,
-    buoyancy: str,
+    buoyancy: str | None = None,
     *,
     device: str = "cpu",
     samples: int = 2000,
@@ -117,16 +119,23 @@ def run_case(
     force: bool = False,
     config_changes: dict | None = None,
     scenario_changes: dict | None = None,
+    state_noise=None,
     progress=None,
 ):
-    """Build and run one scenario x controller x buoyancy case; returns the Result."""
+    """Build and run one scenario x controller x buoyancy case (None: the scenario's); returns the Result.
+
+    ``state_noise`` (13,) adds Gaussian noise to the measured state, drawn from a generator seeded
+    with ``seed``.
+    """
     from .controller import MPPIConfig
 
-    if buoyancy not in BUOYANCIES:
+    if buoyancy is not None and buoyancy not in BUOYANCIES:
         raise UsageError(f"buoyancy must be one of {', '.join(BUOYANCIES)}; got {buoyancy!r}")
     if controller not in CONTROLLERS:
         raise UsageError(f"controller must be one of {', '.join(CONTROLLERS)}; got {controller!r}")
-    changes = {"buoyancy": buoyancy, **(scenario_changes or {})}
+    changes = dict(scenario_changes or {})
+    if buoyancy is not None:
+        changes["buoyancy"] = buoyancy
     if duration is not None:
         changes["duration"] = duration
     scenario = get_scenario(scenario_name, **changes)
@@ -143,12 +152,14 @@ def run_case(
             **(config_changes or {}),
         )
     ctl = make_controller(controller, scenario, config=config)
+    options = dict(controller_name=controller, device=device, progress=progress, state_noise=state_noise,
+                   rng=np.random.default_rng(seed))  # fmt: skip
     if record is None:
-        return run(scenario, ctl, controller_name=controller, device=device, progress=progress)
+        return run(scenario, ctl, **options)
     from .record import Recorder
 
     with Recorder(check_writable(record, force, "recording"), scenario, rollouts=rollouts, force=force) as rec:
-        return run(scenario, ctl, controller_name=controller, device=device, recorder=rec, progress=progress)
+        return run(scenario, ctl, recorder=rec, **options)
 
 
 def _parser() -> _Parser:
@@ -156,9 +167,9 @@ def _parser() -> _Parser:
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     sub.add_parser("list", help="list the scenarios")
     r = sub.add_parser("run", help="run a scenario and print its metrics")
-    r.add_argument("scenario", help="scenario name (see `warp-mppi list`)")
+    r.add_argument("scenario", help="scenario name (see `warp-mppi list`) or a scenario .json file")
     r.add_argument("--controller", default="mppi", help="mppi (default), pid or cascade")
-    r.add_argument("--buoyancy", default="neutral", help=f"plant buoyancy: {', '.join(BUOYANCIES)}")
+    r.add_argument("--buoyancy", default=None, help=f"plant buoyancy: {', '.join(BUOYANCIES)} (default: scenario's)")
     add_common_arguments(r)
     r.add_argument("--json", metavar="PATH", default=None, help="write the metrics as JSON")
     return p
@@ -176,7 +187,7 @@ def main(argv=None) -> int:
             for name, make in SCENARIOS.items():
                 print(f"{name:22s} {make().description}")
             return 0
-        if args.scenario not in SCENARIOS:
+        if args.scenario not in SCENARIOS and not args.scenario.endswith(".json"):
             raise UsageError(f"unknown scenario {args.scenario!r}; choose one of {', '.join(SCENARIOS)}")
         json_path = check_writable(args.json, args.force, "metrics file") if args.json else None
         if args.record:

@@ -28,7 +28,7 @@ from kernels import costs as kcosts
 from kernels import dynamics, reduce, rollout
 
 from . import _wp
-from .obstacles import Cylinder, Sphere, check_obstacles
+from .obstacles import Cylinder, Sphere, check_obstacles, clearance
 from .vehicles import ACTION_LIMITS, Vehicle
 
 PAPER_STATE_WEIGHTS = (10.0, 10.0, 10.0, 100.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0)
@@ -191,6 +191,8 @@ class MPPIController:
         obstacles: sequence of :class:`~warp_mppi.obstacles.Cylinder` / :class:`Sphere`.
         current: constant world-frame current (3,) m/s known to the prediction model, or None.
 
+    ``goal_in_obstacle`` tells (and a RuntimeWarning says) when the goal lies inside an obstacle.
+
     Lifecycle: ``__init__`` validates and allocates every buffer; :meth:`command` only launches;
     :meth:`reset` zeroes the plan and restarts the seed; :meth:`set_goal` / :meth:`set_obstacles`
     change the task between commands.
@@ -262,8 +264,8 @@ class MPPIController:
             if len(self._slices) > 1
             else None
         )
-        self.set_obstacles(obstacles)
         self._goal_state = goal
+        self.set_obstacles(obstacles)
         self._graph = None
         self._calls = 0
         self._warned = False
@@ -276,6 +278,7 @@ class MPPIController:
         g = check_goal(goal)
         self._goal.assign(g[None].astype(np.float32))
         self._goal_state = g
+        self._check_goal_clear()
 
     @property
     def goal(self) -> np.ndarray:
@@ -296,6 +299,20 @@ class MPPIController:
         self._obstacles = wp.array(rows, dtype=kcosts.Obstacle, device=self.device)
         self.obstacles = items
         self._graph = None  # the obstacle buffer changed: capture again
+        self._check_goal_clear()
+
+    def _check_goal_clear(self) -> None:
+        goal = getattr(self, "_goal_state", None)
+        self.goal_in_obstacle = bool(
+            goal is not None and clearance(self.obstacles, goal[:3], self.config.vehicle_radius) <= 0.0
+        )
+        if self.goal_in_obstacle:
+            warnings.warn(
+                f"MPPI: the goal position {goal[:3].tolist()} lies inside an obstacle; the vehicle will stop at "
+                "its boundary",
+                RuntimeWarning,
+                stacklevel=3,
+            )
 
     def reset(self) -> None:
         """Zero the plan, restart the RNG at ``config.seed`` and clear the statistics."""

@@ -58,6 +58,7 @@ def run_cases(args, cases: Iterable[dict], *, stem: Callable[[dict], str]) -> li
         name = stem(case)
         record = rec_dir / f"{name}.rrd" if rec_dir else None
         kw = dict(case)
+        kw.pop("label", None)
         result = run_case(
             device=args.device,
             samples=kw.pop("samples", args.samples),

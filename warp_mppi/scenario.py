@@ -106,8 +106,84 @@ SCENARIOS: dict[str, Callable[[], Scenario]] = {
 }
 
 
+_FILE_KEYS = {
+    "name", "waypoints", "start", "buoyancy", "obstacles", "duration", "control_period", "physics_dt",
+    "current", "state_weights", "switch_distance", "thruster_health", "description",
+}  # fmt: skip
+
+
+def _file_goal(value, where: str) -> np.ndarray:
+    """A waypoint from a file: a position [x, y, z] or a full 13-vector state."""
+    a = np.asarray(value, dtype=float) if isinstance(value, list) else None
+    if a is None or a.shape not in ((3,), (13,)):
+        raise ValueError(f"{where} must be a list of 3 (position) or 13 (state) numbers, got {value!r}")
+    return make_goal(a) if a.shape == (3,) else a
+
+
+def _file_obstacle(entry, where: str):
+    from .obstacles import Sphere
+
+    if not isinstance(entry, dict) or entry.get("type") not in ("cylinder", "sphere"):
+        raise ValueError(f"{where} must be an object with type 'cylinder' or 'sphere', got {entry!r}")
+    keys = {"cylinder": {"type", "p1", "p2", "radius"}, "sphere": {"type", "center", "radius"}}[entry["type"]]
+    if set(entry) != keys:
+        raise ValueError(f"{where} ({entry['type']}) needs exactly the keys {sorted(keys)}, got {sorted(entry)}")
+    try:
+        if entry["type"] == "cylinder":
+            return Cylinder(entry["p1"], entry["p2"], entry["radius"])
+        return Sphere(entry["center"], entry["radius"])
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{where}: {exc}") from None
+
+
+def load_scenario(path) -> Scenario:
+    """A :class:`Scenario` from a JSON file.
+
+    Keys: ``name``, ``waypoints`` (list of [x, y, z] or 13-vector states), and optionally ``start``
+    ([x, y, z] or a state), ``buoyancy``, ``obstacles`` (list of ``{"type": "cylinder", "p1", "p2",
+    "radius"}`` or ``{"type": "sphere", "center", "radius"}``), ``duration``, ``control_period``,
+    ``physics_dt``, ``current``, ``state_weights``, ``switch_distance``, ``thruster_health``,
+    ``description``. Errors name the file and the offending key.
+    """
+    p = pathlib.Path(path)
+    try:
+        data = json.loads(p.read_text())
+    except OSError as exc:
+        raise ValueError(f"scenario file {p} cannot be read: {exc.strerror}") from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"scenario file {p} is not valid JSON: {exc}") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"scenario file {p} must hold a JSON object")
+    unknown = set(data) - _FILE_KEYS
+    if unknown:
+        raise ValueError(f"scenario file {p}: unknown keys {sorted(unknown)}; allowed: {sorted(_FILE_KEYS)}")
+    for key in ("name", "waypoints"):
+        if key not in data:
+            raise ValueError(f"scenario file {p}: missing key {key!r}")
+    if not isinstance(data["waypoints"], list):
+        raise ValueError(f"scenario file {p}: waypoints must be a list")
+    fields = dict(data)
+    fields["waypoints"] = tuple(_file_goal(w, f"{p}: waypoints[{i}]") for i, w in enumerate(data["waypoints"]))
+    if "start" in data:
+        fields["start"] = _file_goal(data["start"], f"{p}: start")
+    fields["obstacles"] = tuple(
+        _file_obstacle(o, f"{p}: obstacles[{i}]") for i, o in enumerate(data.get("obstacles", []))
+    )
+    for key in ("state_weights", "thruster_health", "current"):
+        if fields.get(key) is not None:
+            fields[key] = tuple(fields[key])
+    try:
+        return Scenario(**fields)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"scenario file {p}: {exc}") from None
+
+
 def get_scenario(name: str, **changes) -> Scenario:
-    """A built-in scenario by name (see :data:`SCENARIOS`), with optional field changes."""
+    """A built-in scenario by name (see :data:`SCENARIOS`) or a ``.json`` scenario file
+    (:func:`load_scenario`), with optional field changes."""
+    if str(name).endswith(".json"):
+        sc = load_scenario(name)
+        return sc.replace(**changes) if changes else sc
     if name not in SCENARIOS:
         raise ValueError(f"scenario must be one of {', '.join(SCENARIOS)}; got {name!r}")
     return SCENARIOS[name]().replace(**changes) if changes else SCENARIOS[name]()
@@ -242,6 +318,13 @@ def compute_metrics(
     }
 
 
+def controller_limits(controller) -> np.ndarray:
+    """The symmetric wrench limits (6,) of any of the three controllers."""
+    if isinstance(controller, MPPIController):
+        return np.asarray(controller.config.action_limits)
+    return np.asarray(controller.limits)
+
+
 def run(
     scenario: Scenario,
     controller,
@@ -252,6 +335,7 @@ def run(
     progress: Callable[[int, int], None] | None = None,
     state_noise: Sequence[float] | None = None,
     rng: np.random.Generator | None = None,
+    measurement_fault: Callable[[int, np.ndarray], np.ndarray] | None = None,
 ) -> Result:
     """Run ``controller`` (anything with set_goal/reset/command) on the scenario's plant.
 
@@ -264,6 +348,9 @@ def run(
         progress: optional ``callback(step, total)``.
         state_noise: optional std (13,) of Gaussian noise added to the measured state.
         rng: generator for ``state_noise``.
+        measurement_fault: optional ``f(step, measured) -> measured`` to corrupt measurements; a
+            non-finite measurement is replaced by the last good one and counted in
+            ``metrics["invalid_measurements"]``.
     """
     sim = Simulator(
         rexrov2("plant", scenario.buoyancy), physics_dt=scenario.physics_dt, current=scenario.current, device=device
@@ -280,6 +367,8 @@ def run(
     goal_index = np.empty(steps, dtype=int)
     x = scenario.start.copy()
     states[0] = x
+    last_good = x
+    invalid = infeasible = 0
     wp_i = 0
     noise = None if state_noise is None else np.asarray(state_noise, float)
     rng = rng or np.random.default_rng(0)
@@ -289,8 +378,13 @@ def run(
             wp_i += 1
             controller.set_goal(scenario.waypoints[wp_i])
         measured = x if noise is None else x + rng.normal(size=13) * noise
-        if not np.all(np.isfinite(measured)):
-            measured = states[k - 1] if k > 0 else scenario.start  # hold the last good measurement
+        if measurement_fault is not None:
+            measured = measurement_fault(k, measured)
+        if np.all(np.isfinite(measured)):
+            last_good = measured
+        else:  # a corrupt measurement: the controller sees the last good one, the run reports it
+            invalid += 1
+            measured = last_good
         t0 = time.perf_counter()
         u = controller.command(measured)
         compute[k] = (time.perf_counter() - t0) * 1e3
@@ -298,6 +392,7 @@ def run(
         commands[k], thrusts[k], states[k + 1], goal_index[k] = u, sim.thrusts[0], x, wp_i
         if is_mppi and controller.info is not None:
             cost[k], ess[k] = controller.info.min_cost, controller.info.ess
+            infeasible += int(controller.info.all_infeasible)
         if recorder is not None:
             recorder.log_step(k, (k + 1) * scenario.control_period, x, u, sim.thrusts[0], controller, compute[k])
         if progress is not None:
@@ -306,6 +401,11 @@ def run(
     errors = axis_errors(states, scenario.waypoints[-1])
     clear = clearance(scenario.obstacles, states[:, :3])
     metrics = compute_metrics(t, errors, thrusts, scenario.control_period, clear, compute)
+    metrics["invalid_measurements"] = invalid
+    metrics["infeasible_steps"] = infeasible
+    metrics["commands_within_limits"] = bool(
+        np.all(np.isfinite(commands)) and np.all(np.abs(commands) <= np.asarray(controller_limits(controller)) + 1e-9)
+    )
     return Result(
         scenario=scenario.name,
         controller=controller_name or type(controller).__name__,

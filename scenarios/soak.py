@@ -1,0 +1,95 @@
+"""Soak test: 10 000 closed-loop MPPI steps around a waypoint circuit, checking every command and the
+process memory.
+
+    python scenarios/soak.py [--steps 10000] [--device cpu] [--seed 0] [--samples 2000] [--out DIR]
+
+Prints compute-time percentiles, resident memory after warm-up and at the end, and whether every
+command was finite and within the action limits; exits 1 if not, or if memory grew by more than
+--max-growth-mb.
+"""
+
+import json
+import pathlib
+import sys
+
+import numpy as np
+
+from warp_mppi.cli import check_out_dir
+from warp_mppi.controller import MPPIConfig, make_goal
+from warp_mppi.experiments import main_guard, script_parser
+from warp_mppi.scenario import Scenario, controller_limits, make_controller, run
+
+
+def resident_mb() -> float:
+    """Current resident set size of this process (MB), from /proc/self/statm."""
+    import os
+
+    try:
+        pages = int(pathlib.Path("/proc/self/statm").read_text().split()[1])
+        return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except (OSError, ValueError):
+        import resource
+
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def circuit(laps: int) -> tuple:
+    corners = [(8.0, 0.0, -50.0), (8.0, 6.0, -46.0), (0.0, 6.0, -50.0), (0.0, 0.0, -54.0)]
+    return tuple(make_goal(c) for _ in range(laps) for c in corners)
+
+
+def main(argv=None) -> int:
+    p = script_parser(__doc__.splitlines()[0])
+    p.add_argument("--steps", type=int, default=10_000)
+    p.add_argument("--max-growth-mb", type=float, default=50.0)
+    args = p.parse_args(argv)
+    if args.steps < 100:
+        p.error("--steps must be >= 100")
+    scenario = Scenario(
+        name="soak", waypoints=circuit(max(1, args.steps // 150)), duration=args.steps * 0.1, switch_distance=1.0
+    )
+    cfg = MPPIConfig(samples=args.samples, horizon=args.horizon, seed=args.seed, device=args.device,
+                     state_weights=scenario.state_weights)  # fmt: skip
+    ctl = make_controller("mppi", scenario, config=cfg)
+    memory = {}
+    warm = min(100, args.steps)
+
+    def watch(step, total):
+        if step == warm:
+            memory["after_warmup_mb"] = resident_mb()
+        if step == total:
+            memory["end_mb"] = resident_mb()
+        if step % 1000 == 0 or step == total:
+            print(f"\r  step {step}/{total}", end="\n" if step == total else "", file=sys.stderr, flush=True)
+
+    memory["start_mb"] = resident_mb()
+    r = run(scenario, ctl, controller_name="mppi", device=args.device, progress=watch)
+    u = r.commands
+    finite = bool(np.all(np.isfinite(u)))
+    within = bool(np.all(np.abs(u) <= controller_limits(ctl) + 1e-9))
+    growth = memory["end_mb"] - memory["after_warmup_mb"]
+    pct = np.percentile(r.compute_ms, [50, 95, 99, 100])
+    report = {
+        "steps": len(u),
+        "compute_ms": {"p50": pct[0], "p95": pct[1], "p99": pct[2], "max": pct[3]},
+        "memory_mb": memory,
+        "memory_growth_mb": growth,
+        "all_finite": finite,
+        "all_within_limits": within,
+        "waypoints_reached": int(r.goal_index[-1]),
+        "infeasible_steps": r.metrics["infeasible_steps"],
+    }
+    print(f"steps {len(u)}; compute ms p50 {pct[0]:.2f} p95 {pct[1]:.2f} p99 {pct[2]:.2f} max {pct[3]:.2f}")
+    print(f"resident memory: start {memory['start_mb']:.1f} MB, after {warm} steps {memory['after_warmup_mb']:.1f} MB, "
+          f"end {memory['end_mb']:.1f} MB (growth {growth:+.1f} MB)")  # fmt: skip
+    print(f"commands finite: {finite}; within limits: {within}; waypoints reached: {int(r.goal_index[-1])}")
+    if args.out:
+        path = check_out_dir(args.out) / "soak.json"
+        if path.exists() and not args.force:
+            raise FileExistsError(f"{path} exists; pass --force to overwrite it")
+        path.write_text(json.dumps(report, indent=2, default=float))
+    return 0 if finite and within and growth <= args.max_growth_mb else 1
+
+
+if __name__ == "__main__":
+    main_guard(main)
