@@ -269,7 +269,7 @@ class MPPIController:
         self._graph = None
         self._calls = 0
         self._warned = False
-        self._info: StepInfo | None = None
+        self._last_out: np.ndarray | None = None
 
     # -- task ------------------------------------------------------------------------------------
 
@@ -319,7 +319,7 @@ class MPPIController:
         self._plan.zero_()
         self._seed.assign(np.array([self.config.seed], dtype=np.int32))
         self._out.zero_()
-        self._info = None
+        self._last_out = None
         self._warned = False
 
     # -- optimisation ----------------------------------------------------------------------------
@@ -386,10 +386,17 @@ class MPPIController:
         If no sample has a finite cost, the plan is not updated, its clipped first action is returned,
         :attr:`info` reports ``all_infeasible`` and a RuntimeWarning is issued once.
         """
-        x = _wp.as_states(state, name="state")
-        if x.shape[0] != 1:
-            raise ValueError(f"state must be a single 13-vector, got {x.shape[0]} rows")
-        self._host_x0_np[:] = x[0]
+        x = np.asarray(state, dtype=np.float64)
+        if x.shape != (13,) or not np.isfinite(x).all():  # the slow path explains what is wrong
+            x = _wp.as_states(state, name="state")
+            if x.shape[0] != 1:
+                raise ValueError(f"state must be a single 13-vector, got {x.shape[0]} rows")
+            x = x[0]
+        qn = float(np.sqrt(x[3:7] @ x[3:7]))
+        if qn < 1e-9:
+            raise ValueError("state: quaternion (columns 3:7, xyzw) must be non-zero")
+        self._host_x0_np[:] = x
+        self._host_x0_np[3:7] /= qn
         if self.device.is_cuda:
             if self._graph is None and self._calls > 0:
                 with wp.ScopedCapture(device=self.device) as capture:
@@ -404,7 +411,29 @@ class MPPIController:
             self._launch_all()
         self._calls += 1
         out = self._host_out_np
-        self._info = StepInfo(
+        self._last_out = out.copy()
+        if out[reduce.OUT_STATUS] != 0.0 and not self._warned:
+            warnings.warn(
+                "MPPI: no sampled trajectory has a finite cost (all collide or overflow); "
+                "keeping the previous plan",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+            self._warned = True
+        u = out[:6].astype(np.float64)  # clipped on the device; the guard below costs a microsecond
+        if not np.isfinite(u).all():
+            u = np.zeros(6)
+        return np.clip(u, -self._limits, self._limits)
+
+    # -- inspection ------------------------------------------------------------------------------
+
+    @property
+    def info(self) -> StepInfo | None:
+        """Statistics of the last :meth:`command`, or None before the first."""
+        out = self._last_out
+        if out is None:
+            return None
+        return StepInfo(
             ess=float(out[reduce.OUT_ESS]),
             eta=float(out[reduce.OUT_ETA]),
             min_cost=float(out[reduce.OUT_MIN_COST]),
@@ -414,23 +443,6 @@ class MPPIController:
             collided=int(out[reduce.OUT_COLLIDED]),
             all_infeasible=bool(out[reduce.OUT_STATUS] != 0.0),
         )
-        if self._info.all_infeasible and not self._warned:
-            warnings.warn(
-                "MPPI: no sampled trajectory has a finite cost (all collide or overflow); "
-                "keeping the previous plan",
-                RuntimeWarning,
-                stacklevel=2,
-            )
-            self._warned = True
-        u = np.array(out[:6], dtype=np.float64)
-        return np.clip(np.nan_to_num(u, nan=0.0), -self._limits, self._limits)
-
-    # -- inspection ------------------------------------------------------------------------------
-
-    @property
-    def info(self) -> StepInfo | None:
-        """Statistics of the last :meth:`command`, or None before the first."""
-        return self._info
 
     @property
     def plan(self) -> np.ndarray:

@@ -1,0 +1,99 @@
+"""Render the README picture: the obstacle scenario seen from above and from the side, with the
+executed path, the plan and the sampled rollouts of a few steps coloured by weight (needs matplotlib:
+pip install ".[plot]").
+
+    python scenarios/render_picture.py [--scenario obstacles-over-under] [--out docs/obstacles.png]
+        [--steps 40 80 120] [--rollouts 64] [--seed 0] [--force]
+"""
+
+import argparse
+import pathlib
+
+import numpy as np
+
+from warp_mppi.controller import MPPIConfig
+from warp_mppi.obstacles import Cylinder
+from warp_mppi.scenario import get_scenario, make_controller, run
+
+
+class Snapshots:
+    """Duck-typed recorder for :func:`warp_mppi.scenario.run` keeping rollouts at chosen steps."""
+
+    def __init__(self, steps, rollouts):
+        self.steps, self.rollouts, self.taken = set(steps), rollouts, {}
+
+    def log_step(self, step, sim_time, state, command, thrusts, controller, compute_ms):
+        if step in self.steps:
+            w = controller.weights
+            idx = np.unique(np.concatenate([[np.argmax(w)], np.linspace(0, len(w) - 1, self.rollouts, dtype=int)]))
+            self.taken[step] = (controller.rollout_positions[idx], w[idx], controller.predict(state)[:, :3])
+
+
+def draw_cylinder(ax, ob, axes, color):
+    from matplotlib.patches import Circle, Rectangle
+
+    i, j = axes
+    a = ob.p2 - ob.p1
+    if abs(a[i]) < 1e-9 and abs(a[j]) < 1e-9:  # axis seen end-on: a disc
+        ax.add_patch(Circle((ob.p1[i], ob.p1[j]), ob.radius, color=color, alpha=0.5))
+        return
+    lo = np.minimum(ob.p1, ob.p2)
+    hi = np.maximum(ob.p1, ob.p2)
+    w = hi[i] - lo[i] if abs(a[i]) > 1e-9 else 2 * ob.radius
+    h = hi[j] - lo[j] if abs(a[j]) > 1e-9 else 2 * ob.radius
+    x0 = lo[i] if abs(a[i]) > 1e-9 else ob.p1[i] - ob.radius
+    y0 = lo[j] if abs(a[j]) > 1e-9 else ob.p1[j] - ob.radius
+    ax.add_patch(Rectangle((x0, y0), w, h, color=color, alpha=0.5))
+
+
+def main(argv=None) -> int:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default="obstacles-over-under")
+    ap.add_argument("--out", default="docs/obstacles.png")
+    ap.add_argument("--steps", type=int, nargs="+", default=[40, 80, 120])
+    ap.add_argument("--rollouts", type=int, default=64)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--force", action="store_true")
+    args = ap.parse_args(argv)
+    out = pathlib.Path(args.out)
+    if out.exists() and not args.force:
+        raise SystemExit(f"{out} exists; pass --force to overwrite it")
+    sc = get_scenario(args.scenario, duration=max(args.steps) / 10 + 30.0)
+    cfg = MPPIConfig(state_weights=sc.state_weights, store_rollouts=True, seed=args.seed)
+    snaps = Snapshots(args.steps, args.rollouts)
+    result = run(sc, make_controller("mppi", sc, config=cfg), recorder=snaps)
+    fig, axs = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True)
+    cmap = plt.get_cmap("viridis")
+    for ax, (j, label) in zip(axs, [(1, "y (m)"), (2, "z (m)")]):
+        for ob in sc.obstacles:
+            if isinstance(ob, Cylinder):
+                draw_cylinder(ax, ob, (0, j), "tab:red")
+        for step, (pos, w, plan) in sorted(snaps.taken.items()):
+            order = np.argsort(w)
+            for k in order:
+                ax.plot(pos[k, :, 0], pos[k, :, j], color=cmap(np.sqrt(w[k] / w.max())), lw=0.6, alpha=0.7)
+            ax.plot(plan[:, 0], plan[:, j], color="tab:cyan", lw=2)
+        ax.plot(result.states[:, 0], result.states[:, j], color="k", lw=1.8, label="executed path")
+        ax.plot(*[[w[i] for w in sc.waypoints] for i in (0, j)], "g*", ms=14, label="goal")
+        ax.set_ylabel(label)
+        ax.set_aspect("equal")
+        ax.grid(alpha=0.3)
+    axs[0].set_title(f"{sc.name}: MPPI K=2000, T=25 — sampled rollouts (colour = weight), plan (cyan), path (black)")
+    axs[0].legend(loc="upper left")
+    axs[0].set_ylim(-4, 4)
+    axs[1].set_ylim(-54, -46)
+    axs[1].set_xlabel("x (m)")
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    main()
