@@ -19,6 +19,46 @@ TAIL_ZEROS = wp.constant(0)
 TAIL_HOLD = wp.constant(1)
 
 
+@wp.func
+def write_stats(
+    out: wp.array(dtype=float), n: int, finite: int, hits: int, beta: float, top: float, total: float,
+    eta: float, sq: float,
+):
+    out[OUT_INFEASIBLE] = float(n - finite)
+    out[OUT_COLLIDED] = float(hits)
+    if finite == 0:
+        out[OUT_STATUS] = 1.0
+        out[OUT_ESS] = 0.0
+        out[OUT_ETA] = 0.0
+        out[OUT_MIN_COST] = wp.inf
+        out[OUT_MEAN_COST] = wp.inf
+        out[OUT_MAX_COST] = wp.inf
+        return
+    out[OUT_STATUS] = 0.0
+    out[OUT_ESS] = eta * eta / sq
+    out[OUT_ETA] = eta
+    out[OUT_MIN_COST] = beta
+    out[OUT_MEAN_COST] = total / float(finite)
+    out[OUT_MAX_COST] = top
+
+
+@wp.func
+def softmin_scale(beta: float, top: float, temperature: float, normalize: int):
+    """1 / lambda, divided by the finite cost range when normalising."""
+    scale = 1.0 / temperature
+    if normalize != 0 and top > beta:
+        scale = scale / (top - beta)
+    return scale
+
+
+@wp.func
+def unnormalised_weight(c: float, beta: float, scale: float):
+    w = float(0.0)
+    if wp.isfinite(c):
+        w = wp.exp(-(c - beta) * scale)
+    return w
+
+
 @wp.kernel
 def weights_kernel(
     costs: wp.array(dtype=float),
@@ -30,12 +70,13 @@ def weights_kernel(
 ):
     """Serial softmin over K costs (launch with dim=1).
 
-    s_k = (S_k - beta) / (max finite S - beta) when ``normalize`` (else S_k - beta),
-    w_k = exp(-s_k / lambda) / eta; non-finite costs get weight 0.
+    s_k = (S_k - beta) / (max finite S - beta) when ``normalize`` (else S_k - beta); stores the
+    unnormalised weights exp(-s_k / lambda) (in (0, 1], 0 for non-finite costs) and eta = their sum;
+    w_k = weights[k] / eta, ESS = eta^2 / sum(weights^2).
     """
     n = costs.shape[0]
     beta = float(wp.inf)
-    hi = float(-wp.inf)
+    top = float(-wp.inf)
     total = float(0.0)
     finite = int(0)
     hits = int(0)
@@ -44,46 +85,23 @@ def weights_kernel(
         hits += collided[k]
         if wp.isfinite(c):
             beta = wp.min(beta, c)
-            hi = wp.max(hi, c)
+            top = wp.max(top, c)
             total += c
             finite += 1
-    out[OUT_INFEASIBLE] = float(n - finite)
-    out[OUT_COLLIDED] = float(hits)
-    if finite == 0:
-        for k in range(n):
-            weights[k] = 0.0
-        out[OUT_STATUS] = 1.0
-        out[OUT_ESS] = 0.0
-        out[OUT_ETA] = 0.0
-        out[OUT_MIN_COST] = wp.inf
-        out[OUT_MEAN_COST] = wp.inf
-        out[OUT_MAX_COST] = wp.inf
-        return
-    scale = 1.0 / temperature
-    if normalize != 0 and hi > beta:
-        scale = scale / (hi - beta)
+    scale = softmin_scale(beta, top, temperature, normalize)
     eta = float(0.0)
-    for k in range(n):
-        c = costs[k]
-        w = float(0.0)
-        if wp.isfinite(c):
-            w = wp.exp(-(c - beta) * scale)
-        weights[k] = w
-        eta += w
     sq = float(0.0)
     for k in range(n):
-        w = weights[k] / eta
+        w = float(0.0)
+        if finite > 0:
+            w = unnormalised_weight(costs[k], beta, scale)
         weights[k] = w
+        eta += w
         sq += w * w
-    out[OUT_STATUS] = 0.0
-    out[OUT_ESS] = 1.0 / sq
-    out[OUT_ETA] = eta
-    out[OUT_MIN_COST] = beta
-    out[OUT_MEAN_COST] = total / float(finite)
-    out[OUT_MAX_COST] = hi
+    write_stats(out, n, finite, hits, beta, top, total, eta, sq)
 
 
-BLOCK = wp.constant(256)  # threads per block of the GPU reductions
+REDUCE_BLOCK = wp.constant(1024)  # threads per block of the GPU reductions
 
 
 @wp.kernel
@@ -95,8 +113,8 @@ def weights_block_kernel(
     weights: wp.array(dtype=float),
     out: wp.array(dtype=float),
 ):
-    """GPU version of :func:`weights_kernel`: one block of BLOCK threads, strided loops and tile
-    reductions (launch with dim=BLOCK, block_dim=BLOCK)."""
+    """GPU version of :func:`weights_kernel`: one block of REDUCE_BLOCK threads, strided loops and
+    tile reductions (launch with dim=REDUCE_BLOCK, block_dim=REDUCE_BLOCK)."""
     lane = wp.tid()
     n = costs.shape[0]
     lo = float(wp.inf)
@@ -104,7 +122,7 @@ def weights_block_kernel(
     part = float(0.0)
     fin = int(0)
     hits = int(0)
-    for k in range(lane, n, BLOCK):
+    for k in range(lane, n, REDUCE_BLOCK):
         c = costs[k]
         hits += collided[k]
         if wp.isfinite(c):
@@ -117,46 +135,20 @@ def weights_block_kernel(
     total = wp.tile_sum(wp.tile(part))[0]
     finite = wp.tile_sum(wp.tile(fin))[0]
     hit_count = wp.tile_sum(wp.tile(hits))[0]
-    if finite == 0:
-        for k in range(lane, n, BLOCK):
-            weights[k] = 0.0
-        if lane == 0:
-            out[OUT_INFEASIBLE] = float(n)
-            out[OUT_COLLIDED] = float(hit_count)
-            out[OUT_STATUS] = 1.0
-            out[OUT_ESS] = 0.0
-            out[OUT_ETA] = 0.0
-            out[OUT_MIN_COST] = wp.inf
-            out[OUT_MEAN_COST] = wp.inf
-            out[OUT_MAX_COST] = wp.inf
-        return
-    scale = 1.0 / temperature
-    if normalize != 0 and top > beta:
-        scale = scale / (top - beta)
+    scale = softmin_scale(beta, top, temperature, normalize)
     part_eta = float(0.0)
-    for k in range(lane, n, BLOCK):
-        c = costs[k]
+    part_sq = float(0.0)
+    for k in range(lane, n, REDUCE_BLOCK):
         w = float(0.0)
-        if wp.isfinite(c):
-            w = wp.exp(-(c - beta) * scale)
+        if finite > 0:
+            w = unnormalised_weight(costs[k], beta, scale)
         weights[k] = w
         part_eta += w
-    eta = wp.tile_sum(wp.tile(part_eta))[0]
-    part_sq = float(0.0)
-    for k in range(lane, n, BLOCK):
-        w = weights[k] / eta
-        weights[k] = w
         part_sq += w * w
+    eta = wp.tile_sum(wp.tile(part_eta))[0]
     sq = wp.tile_sum(wp.tile(part_sq))[0]
     if lane == 0:
-        out[OUT_INFEASIBLE] = float(n - finite)
-        out[OUT_COLLIDED] = float(hit_count)
-        out[OUT_STATUS] = 0.0
-        out[OUT_ESS] = 1.0 / sq
-        out[OUT_ETA] = eta
-        out[OUT_MIN_COST] = beta
-        out[OUT_MEAN_COST] = total / float(finite)
-        out[OUT_MAX_COST] = top
+        write_stats(out, n, finite, hit_count, beta, top, total, eta, sq)
 
 
 @wp.kernel
@@ -166,21 +158,22 @@ def update_block_kernel(
     out: wp.array(dtype=float),
     plan: wp.array(dtype=wp.spatial_vector),
 ):
-    """GPU version of :func:`update_kernel`: block t sums step t over K with BLOCK threads
-    (launch with dim=T*BLOCK, block_dim=BLOCK)."""
+    """GPU version of :func:`update_kernel`: block t sums step t over K with REDUCE_BLOCK threads
+    (launch with dim=T*REDUCE_BLOCK, block_dim=REDUCE_BLOCK)."""
     i = wp.tid()
-    t = i // BLOCK
-    lane = i - t * BLOCK
+    t = i // REDUCE_BLOCK
+    lane = i - t * REDUCE_BLOCK
     if out[OUT_STATUS] != 0.0:
         return
     acc = wp.spatial_vector()
-    for k in range(lane, weights.shape[0], BLOCK):
+    for k in range(lane, weights.shape[0], REDUCE_BLOCK):
         acc += weights[k] * noise[t, k]
     total = wp.tile_sum(wp.tile(acc), axis=1)
     if lane == 0:
+        inv_eta = 1.0 / out[OUT_ETA]
         u = plan[t]
         for j in range(6):
-            u[j] = u[j] + total[j]
+            u[j] = u[j] + total[j] * inv_eta
         plan[t] = u
 
 
@@ -191,7 +184,7 @@ def update_kernel(
     out: wp.array(dtype=float),
     plan: wp.array(dtype=wp.spatial_vector),
 ):
-    """U_t += sum_k w_k eps_tk (one thread per step t); skipped when no cost was finite."""
+    """U_t += sum_k (weights_k / eta) eps_tk (one thread per step t); skipped when no cost was finite."""
     t = wp.tid()
     if out[OUT_STATUS] != 0.0:
         return
@@ -200,7 +193,51 @@ def update_kernel(
         w = weights[k]
         if w > 0.0:
             acc += w * noise[t, k]
-    plan[t] = plan[t] + acc
+    plan[t] = plan[t] + acc * (1.0 / out[OUT_ETA])
+
+
+@wp.func
+def smoothed_row(plan: wp.array(dtype=wp.spatial_vector), filter_matrix: wp.array2d(dtype=float), tail: int, r: int):
+    """clip(sum_j A[r, j] X_j) for X = [U_0..U_{T-1}, tail]."""
+    horizon = plan.shape[0]
+    last = wp.spatial_vector()
+    if tail == TAIL_HOLD:
+        last = plan[horizon - 1]
+    acc = filter_matrix[r, horizon] * last
+    for j in range(horizon):
+        acc += filter_matrix[r, j] * plan[j]
+    for i in range(6):
+        acc[i] = wp.clamp(acc[i], -1.0, 1.0)
+    return acc
+
+
+@wp.func
+def emit_command(row0: wp.spatial_vector, action_scale: wp.spatial_vector, out: wp.array(dtype=float),
+                 seed: wp.array(dtype=int)):  # fmt: skip
+    u = wp.cw_mul(row0, action_scale)
+    for i in range(6):
+        out[OUT_COMMAND + i] = u[i]
+    seed[0] = seed[0] + 1
+
+
+@wp.kernel
+def smooth_commit_block_kernel(
+    filter_matrix: wp.array2d(dtype=float),
+    tail: int,
+    action_scale: wp.spatial_vector,
+    plan: wp.array(dtype=wp.spatial_vector),
+    out: wp.array(dtype=float),
+    seed: wp.array(dtype=int),
+):
+    """GPU: :func:`smooth_shift_kernel` and :func:`commit_kernel` in one block of T+1 threads
+    (launch with dim=block_dim=T+1); the tile round trip is the barrier between reading the plan
+    and overwriting it."""
+    r = wp.tid()
+    row = wp.untile(wp.tile(smoothed_row(plan, filter_matrix, tail, r), preserve_type=True))
+    if r == 0:
+        emit_command(row, action_scale, out, seed)
+    else:
+        plan[r - 1] = row
 
 
 @wp.kernel
@@ -215,16 +252,7 @@ def smooth_shift_kernel(
     Row 0 is the command, rows 1..T the next plan; A is Savitzky-Golay or the identity.
     """
     r = wp.tid()
-    horizon = plan.shape[0]
-    last = wp.spatial_vector()
-    if tail == TAIL_HOLD:
-        last = plan[horizon - 1]
-    acc = filter_matrix[r, horizon] * last
-    for j in range(horizon):
-        acc += filter_matrix[r, j] * plan[j]
-    for i in range(6):
-        acc[i] = wp.clamp(acc[i], -1.0, 1.0)
-    smoothed[r] = acc
+    smoothed[r] = smoothed_row(plan, filter_matrix, tail, r)
 
 
 @wp.kernel
@@ -239,7 +267,4 @@ def commit_kernel(
     t = wp.tid()
     plan[t] = smoothed[t + 1]
     if t == 0:
-        u = wp.cw_mul(smoothed[0], action_scale)
-        for i in range(6):
-            out[OUT_COMMAND + i] = u[i]
-        seed[0] = seed[0] + 1
+        emit_command(smoothed[0], action_scale, out, seed)

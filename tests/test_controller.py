@@ -175,7 +175,9 @@ def run_weights(costs, temperature=0.06, normalize=True):
     w = wp.zeros(len(costs), dtype=float, device="cpu")
     out = wp.zeros(reduce.OUT_SIZE, dtype=float, device="cpu")
     wp.launch(reduce.weights_kernel, dim=1, inputs=[c, hits, temperature, int(normalize)], outputs=[w, out])
-    return w.numpy(), out.numpy()
+    raw, out = w.numpy(), out.numpy()  # unnormalised weights; eta is their sum
+    assert out[reduce.OUT_ETA] == pytest.approx(raw.sum(), rel=1e-5)
+    return (raw / out[reduce.OUT_ETA] if out[reduce.OUT_ETA] > 0 else raw), out
 
 
 def softmin(costs, lam, normalize):

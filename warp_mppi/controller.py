@@ -354,28 +354,21 @@ class MPPIController:
         weight_outputs = [self._sample_weights, self._out]
         update_inputs = [self._sample_weights, self._noise, self._out]
         if dev.is_cuda:
-            block = int(reduce.BLOCK)
+            block = int(reduce.REDUCE_BLOCK)
             wp.launch(reduce.weights_block_kernel, dim=block, inputs=weight_inputs, outputs=weight_outputs,
                       block_dim=block, device=dev)  # fmt: skip
             wp.launch(reduce.update_block_kernel, dim=cfg.horizon * block, inputs=update_inputs,
                       outputs=[self._plan], block_dim=block, device=dev)  # fmt: skip
+            wp.launch(reduce.smooth_commit_block_kernel, dim=cfg.horizon + 1, block_dim=cfg.horizon + 1,
+                      inputs=[self._filter, self._tail, self._action_scale], outputs=[self._plan, self._out, self._seed],
+                      device=dev)  # fmt: skip
         else:
             wp.launch(reduce.weights_kernel, dim=1, inputs=weight_inputs, outputs=weight_outputs, device=dev)
             wp.launch(reduce.update_kernel, dim=cfg.horizon, inputs=update_inputs, outputs=[self._plan], device=dev)
-        wp.launch(
-            reduce.smooth_shift_kernel,
-            dim=cfg.horizon + 1,
-            inputs=[self._plan, self._filter, self._tail],
-            outputs=[self._smoothed],
-            device=dev,
-        )
-        wp.launch(
-            reduce.commit_kernel,
-            dim=cfg.horizon,
-            inputs=[self._smoothed, self._action_scale],
-            outputs=[self._plan, self._out, self._seed],
-            device=dev,
-        )
+            wp.launch(reduce.smooth_shift_kernel, dim=cfg.horizon + 1, inputs=[self._plan, self._filter, self._tail],
+                      outputs=[self._smoothed], device=dev)  # fmt: skip
+            wp.launch(reduce.commit_kernel, dim=cfg.horizon, inputs=[self._smoothed, self._action_scale],
+                      outputs=[self._plan, self._out, self._seed], device=dev)  # fmt: skip
         if dev.is_cuda:
             wp.copy(self._host_out, self._out)
 
@@ -469,8 +462,10 @@ class MPPIController:
 
     @property
     def weights(self) -> np.ndarray:
-        """(K,) normalised sample weights of the last command."""
-        return self._sample_weights.numpy().astype(np.float64)
+        """(K,) normalised sample weights of the last command (all 0 when no cost was finite)."""
+        w = self._sample_weights.numpy().astype(np.float64)
+        eta = float(np.sum(w))
+        return w / eta if eta > 0.0 else w
 
     @property
     def noise(self) -> np.ndarray:
