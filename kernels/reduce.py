@@ -59,62 +59,26 @@ def unnormalised_weight(c: float, beta: float, scale: float):
     return w
 
 
+REDUCE_BLOCK = 1024  # threads per block of the GPU reductions
+
+
 @wp.kernel
 def weights_kernel(
     costs: wp.array(dtype=float),
     collided: wp.array(dtype=int),
     temperature: float,
     normalize: int,
+    stride: int,
     weights: wp.array(dtype=float),
     out: wp.array(dtype=float),
 ):
-    """Serial softmin over K costs (launch with dim=1).
+    """Softmin over K costs by one block of ``stride`` threads: strided loops, then tile reductions.
 
-    s_k = (S_k - beta) / (max finite S - beta) when ``normalize`` (else S_k - beta); stores the
-    unnormalised weights exp(-s_k / lambda) (in (0, 1], 0 for non-finite costs) and eta = their sum;
-    w_k = weights[k] / eta, ESS = eta^2 / sum(weights^2).
+    Launch with dim = block_dim = stride: REDUCE_BLOCK on CUDA, 1 on the CPU (where a block is one
+    thread). s_k = (S_k - beta) / (max finite S - beta) when ``normalize`` (else S_k - beta); stores
+    the unnormalised weights exp(-s_k / lambda) (in (0, 1], 0 for non-finite costs) and
+    eta = their sum; w_k = weights[k] / eta, ESS = eta^2 / sum(weights^2).
     """
-    n = costs.shape[0]
-    beta = float(wp.inf)
-    top = float(-wp.inf)
-    total = float(0.0)
-    finite = int(0)
-    hits = int(0)
-    for k in range(n):
-        c = costs[k]
-        hits += collided[k]
-        if wp.isfinite(c):
-            beta = wp.min(beta, c)
-            top = wp.max(top, c)
-            total += c
-            finite += 1
-    scale = softmin_scale(beta, top, temperature, normalize)
-    eta = float(0.0)
-    sq = float(0.0)
-    for k in range(n):
-        w = float(0.0)
-        if finite > 0:
-            w = unnormalised_weight(costs[k], beta, scale)
-        weights[k] = w
-        eta += w
-        sq += w * w
-    write_stats(out, n, finite, hits, beta, top, total, eta, sq)
-
-
-REDUCE_BLOCK = wp.constant(1024)  # threads per block of the GPU reductions
-
-
-@wp.kernel
-def weights_block_kernel(
-    costs: wp.array(dtype=float),
-    collided: wp.array(dtype=int),
-    temperature: float,
-    normalize: int,
-    weights: wp.array(dtype=float),
-    out: wp.array(dtype=float),
-):
-    """GPU version of :func:`weights_kernel`: one block of REDUCE_BLOCK threads, strided loops and
-    tile reductions (launch with dim=REDUCE_BLOCK, block_dim=REDUCE_BLOCK)."""
     lane = wp.tid()
     n = costs.shape[0]
     lo = float(wp.inf)
@@ -122,7 +86,7 @@ def weights_block_kernel(
     part = float(0.0)
     fin = int(0)
     hits = int(0)
-    for k in range(lane, n, REDUCE_BLOCK):
+    for k in range(lane, n, stride):
         c = costs[k]
         hits += collided[k]
         if wp.isfinite(c):
@@ -138,7 +102,7 @@ def weights_block_kernel(
     scale = softmin_scale(beta, top, temperature, normalize)
     part_eta = float(0.0)
     part_sq = float(0.0)
-    for k in range(lane, n, REDUCE_BLOCK):
+    for k in range(lane, n, stride):
         w = float(0.0)
         if finite > 0:
             w = unnormalised_weight(costs[k], beta, scale)
@@ -152,21 +116,25 @@ def weights_block_kernel(
 
 
 @wp.kernel
-def update_block_kernel(
+def update_kernel(
     weights: wp.array(dtype=float),
     noise: wp.array2d(dtype=wp.spatial_vector),
     out: wp.array(dtype=float),
+    stride: int,
     plan: wp.array(dtype=wp.spatial_vector),
 ):
-    """GPU version of :func:`update_kernel`: block t sums step t over K with REDUCE_BLOCK threads
-    (launch with dim=T*REDUCE_BLOCK, block_dim=REDUCE_BLOCK)."""
+    """U_t += sum_k (weights_k / eta) eps_tk, block t of ``stride`` threads summing step t over K.
+
+    Launch with dim = T * stride, block_dim = stride (REDUCE_BLOCK on CUDA, 1 on the CPU). Skipped
+    when no cost was finite.
+    """
     i = wp.tid()
-    t = i // REDUCE_BLOCK
-    lane = i - t * REDUCE_BLOCK
+    t = i // stride
+    lane = i - t * stride
     if out[OUT_STATUS] != 0.0:
         return
     acc = wp.spatial_vector()
-    for k in range(lane, weights.shape[0], REDUCE_BLOCK):
+    for k in range(lane, weights.shape[0], stride):
         acc += weights[k] * noise[t, k]
     total = wp.tile_sum(wp.tile(acc), axis=1)
     if lane == 0:
@@ -175,25 +143,6 @@ def update_block_kernel(
         for j in range(6):
             u[j] = u[j] + total[j] * inv_eta
         plan[t] = u
-
-
-@wp.kernel
-def update_kernel(
-    weights: wp.array(dtype=float),
-    noise: wp.array2d(dtype=wp.spatial_vector),
-    out: wp.array(dtype=float),
-    plan: wp.array(dtype=wp.spatial_vector),
-):
-    """U_t += sum_k (weights_k / eta) eps_tk (one thread per step t); skipped when no cost was finite."""
-    t = wp.tid()
-    if out[OUT_STATUS] != 0.0:
-        return
-    acc = wp.spatial_vector()
-    for k in range(weights.shape[0]):
-        w = weights[k]
-        if w > 0.0:
-            acc += w * noise[t, k]
-    plan[t] = plan[t] + acc * (1.0 / out[OUT_ETA])
 
 
 @wp.func

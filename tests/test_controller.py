@@ -9,7 +9,7 @@ import warp as wp
 
 from kernels import costs as kcosts
 from kernels import reduce
-from warp_mppi import rexrov2
+from warp_mppi import _wp, rexrov2
 from warp_mppi.controller import MPPIConfig, MPPIController, make_goal, savgol_matrix
 from warp_mppi.obstacles import Cylinder, Sphere, clearance
 from warp_mppi.sim import Simulator
@@ -93,19 +93,10 @@ def test_angle_error_has_no_nan_for_nearly_equal_quaternions():
 
 
 def kernel_distances(obstacles, points):
-    rows = []
-    for ob in obstacles:
-        o = kcosts.Obstacle()
-        if isinstance(ob, Cylinder):
-            o.kind, o.p1, o.p2 = int(kcosts.CYLINDER), wp.vec3(*ob.p1), wp.vec3(*ob.p2)
-        else:
-            o.kind, o.p1, o.p2 = int(kcosts.SPHERE), wp.vec3(*ob.center), wp.vec3(*ob.center)
-        o.radius = ob.radius
-        rows.append(o)
-    obs = wp.array(rows, dtype=kcosts.Obstacle, device="cpu")
+    obs = _wp.obstacle_array(obstacles, "cpu")
     pts = wp.array(np.asarray(points, np.float32), dtype=wp.vec3, device="cpu")
-    out = wp.zeros((len(points), len(rows)), dtype=float, device="cpu")
-    wp.launch(kcosts.obstacle_distance_kernel, dim=(len(points), len(rows)), inputs=[obs, pts], outputs=[out])
+    out = wp.zeros((len(points), len(obstacles)), dtype=float, device="cpu")
+    wp.launch(kcosts.obstacle_distance_kernel, dim=(len(points), len(obstacles)), inputs=[obs, pts], outputs=[out])
     return out.numpy()
 
 
@@ -174,7 +165,7 @@ def run_weights(costs, temperature=0.06, normalize=True):
     hits = wp.zeros(len(costs), dtype=int, device="cpu")
     w = wp.zeros(len(costs), dtype=float, device="cpu")
     out = wp.zeros(reduce.OUT_SIZE, dtype=float, device="cpu")
-    wp.launch(reduce.weights_kernel, dim=1, inputs=[c, hits, temperature, int(normalize)], outputs=[w, out])
+    wp.launch(reduce.weights_kernel, dim=1, inputs=[c, hits, temperature, int(normalize), 1], outputs=[w, out])
     raw, out = w.numpy(), out.numpy()  # unnormalised weights; eta is their sum
     assert out[reduce.OUT_ETA] == pytest.approx(raw.sum(), rel=1e-5)
     return (raw / out[reduce.OUT_ETA] if out[reduce.OUT_ETA] > 0 else raw), out

@@ -105,3 +105,21 @@ def vehicle_model(vehicle, current=None) -> dynamics.VehicleModel:
     m.mass_added_diag = wp.spatial_vector(*np.diag(ma).astype(np.float32))
     m.mass_inv_diag = wp.spatial_vector(*(1.0 / np.diag(mrb + ma)).astype(np.float32))
     return m
+
+
+def obstacle_array(obstacles, device) -> wp.array:
+    """Cylinder / Sphere obstacles as a device array of :class:`kernels.costs.Obstacle`."""
+    from kernels import costs
+
+    from .obstacles import Cylinder
+
+    rows = []
+    for ob in obstacles:
+        o = costs.Obstacle()
+        if isinstance(ob, Cylinder):
+            o.kind, o.p1, o.p2 = int(costs.CYLINDER), wp.vec3(*ob.p1), wp.vec3(*ob.p2)
+        else:
+            o.kind, o.p1, o.p2 = int(costs.SPHERE), wp.vec3(*ob.center), wp.vec3(*ob.center)
+        o.radius = ob.radius
+        rows.append(o)
+    return wp.array(rows, dtype=costs.Obstacle, device=device)

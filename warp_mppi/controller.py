@@ -28,7 +28,7 @@ from kernels import costs as kcosts
 from kernels import dynamics, reduce, rollout
 
 from . import _wp
-from .obstacles import Cylinder, Sphere, check_obstacles, clearance
+from .obstacles import check_obstacles, clearance
 from .vehicles import ACTION_LIMITS, Vehicle
 
 PAPER_STATE_WEIGHTS = (10.0, 10.0, 10.0, 100.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0)
@@ -287,16 +287,7 @@ class MPPIController:
     def set_obstacles(self, obstacles) -> None:
         """Replace the obstacles (sequence of Cylinder / Sphere)."""
         items = check_obstacles(obstacles)
-        rows = []
-        for ob in items:
-            o = kcosts.Obstacle()
-            if isinstance(ob, Cylinder):
-                o.kind, o.p1, o.p2 = int(kcosts.CYLINDER), wp.vec3(*ob.p1), wp.vec3(*ob.p2)
-            else:
-                o.kind, o.p1, o.p2 = int(kcosts.SPHERE), wp.vec3(*ob.center), wp.vec3(*ob.center)
-            o.radius = ob.radius
-            rows.append(o)
-        self._obstacles = wp.array(rows, dtype=kcosts.Obstacle, device=self.device)
+        self._obstacles = _wp.obstacle_array(items, self.device)
         self.obstacles = items
         self._graph = None  # the obstacle buffer changed: capture again
         self._check_goal_clear()
@@ -335,7 +326,7 @@ class MPPIController:
             ],
             outputs=[self._costs, self._noise, self._collided, self._positions],
             device=self.device,
-            block_dim=self._rollout_block,
+            **({"block_dim": self._rollout_block} if self.device.is_cuda else {}),
         )  # fmt: skip
 
     def _launch_all(self) -> None:
@@ -350,21 +341,19 @@ class MPPIController:
             self._launch_rollout(*self._slices[0])
             for f in futures:
                 f.result()
-        weight_inputs = [self._costs, self._collided, cfg.temperature, int(cfg.normalize_costs)]
-        weight_outputs = [self._sample_weights, self._out]
-        update_inputs = [self._sample_weights, self._noise, self._out]
-        if dev.is_cuda:
-            block = int(reduce.REDUCE_BLOCK)
-            wp.launch(reduce.weights_block_kernel, dim=block, inputs=weight_inputs, outputs=weight_outputs,
-                      block_dim=block, device=dev)  # fmt: skip
-            wp.launch(reduce.update_block_kernel, dim=cfg.horizon * block, inputs=update_inputs,
-                      outputs=[self._plan], block_dim=block, device=dev)  # fmt: skip
+        block = reduce.REDUCE_BLOCK if dev.is_cuda else 1  # a CPU block is one thread
+        blocks = {"block_dim": block} if dev.is_cuda else {}  # one CPU build of the module serves all
+        wp.launch(reduce.weights_kernel, dim=block,
+                  inputs=[self._costs, self._collided, cfg.temperature, int(cfg.normalize_costs), block],
+                  outputs=[self._sample_weights, self._out], device=dev, **blocks)  # fmt: skip
+        wp.launch(reduce.update_kernel, dim=cfg.horizon * block,
+                  inputs=[self._sample_weights, self._noise, self._out, block], outputs=[self._plan],
+                  device=dev, **blocks)  # fmt: skip
+        if dev.is_cuda:  # one block: the command, the shift and the next seed in one launch
             wp.launch(reduce.smooth_commit_block_kernel, dim=cfg.horizon + 1, block_dim=cfg.horizon + 1,
                       inputs=[self._filter, self._tail, self._action_scale], outputs=[self._plan, self._out, self._seed],
                       device=dev)  # fmt: skip
         else:
-            wp.launch(reduce.weights_kernel, dim=1, inputs=weight_inputs, outputs=weight_outputs, device=dev)
-            wp.launch(reduce.update_kernel, dim=cfg.horizon, inputs=update_inputs, outputs=[self._plan], device=dev)
             wp.launch(reduce.smooth_shift_kernel, dim=cfg.horizon + 1, inputs=[self._plan, self._filter, self._tail],
                       outputs=[self._smoothed], device=dev)  # fmt: skip
             wp.launch(reduce.commit_kernel, dim=cfg.horizon, inputs=[self._smoothed, self._action_scale],

@@ -120,7 +120,32 @@ def _check_state(state) -> np.ndarray:
     return x[0]
 
 
-class PID:
+def _resolve_gains(gains, presets: dict, kind: type):
+    if isinstance(gains, str):
+        if gains not in presets:
+            raise ValueError(f"gains must be a {kind.__name__} or one of {', '.join(presets)}; got {gains!r}")
+        return presets[gains]
+    if not isinstance(gains, kind):
+        raise TypeError(f"gains must be a {kind.__name__} or a preset name, got {type(gains).__name__}")
+    return gains
+
+
+class _Baseline:
+    """What PID and CascadePID share: gains, period, limits, goal."""
+
+    def __init__(self, goal, gains, dt, action_limits, paper_pitch_quirk):
+        self.gains = gains
+        self.dt = _wp.positive("dt", dt)
+        self.limits = np.asarray(action_limits, float)
+        self.quirk = paper_pitch_quirk
+        self.set_goal(goal)
+
+    def set_goal(self, goal) -> None:
+        """Change the desired state (13,); only the pose is used."""
+        self.goal = check_goal(goal)
+
+
+class PID(_Baseline):
     """Single-loop 6-DOF PID on the body-frame pose error; the derivative term is -nu (damping).
 
     Args:
@@ -132,21 +157,8 @@ class PID:
     """
 
     def __init__(self, goal, gains="paper", dt=0.1, action_limits=ACTION_LIMITS, *, paper_pitch_quirk=False):
-        if isinstance(gains, str):
-            if gains not in PID_PRESETS:
-                raise ValueError(f"gains must be a PIDGains or one of {', '.join(PID_PRESETS)}; got {gains!r}")
-            gains = PID_PRESETS[gains]
-        if not isinstance(gains, PIDGains):
-            raise TypeError(f"gains must be a PIDGains or a preset name, got {type(gains).__name__}")
-        self.gains = gains
-        self.dt = _wp.positive("dt", dt)
-        self.limits = np.asarray(action_limits, float)
-        self.quirk = paper_pitch_quirk
-        self._term = _PIDTerm(gains, self.dt)
-        self.set_goal(goal)
-
-    def set_goal(self, goal) -> None:
-        self.goal = check_goal(goal)
+        _Baseline.__init__(self, goal, _resolve_gains(gains, PID_PRESETS, PIDGains), dt, action_limits, paper_pitch_quirk)
+        self._term = _PIDTerm(self.gains, self.dt)
 
     def reset(self) -> None:
         self._term.reset()
@@ -158,7 +170,7 @@ class PID:
         return np.clip(self._term(e, -x[7:]), -self.limits, self.limits)
 
 
-class CascadePID:
+class CascadePID(_Baseline):
     """Cascade PID: the pose loop (derivative -nu) gives a body twist nu_d, the velocity loop acts on
     e_v = nu_d - nu with a finite-difference derivative and gives the wrench.
 
@@ -166,24 +178,10 @@ class CascadePID:
     """
 
     def __init__(self, goal, gains="paper", dt=0.1, action_limits=ACTION_LIMITS, *, paper_pitch_quirk=False):
-        if isinstance(gains, str):
-            if gains not in CASCADE_PRESETS:
-                raise ValueError(
-                    f"gains must be a CascadeGains or one of {', '.join(CASCADE_PRESETS)}; got {gains!r}"
-                )
-            gains = CASCADE_PRESETS[gains]
-        if not isinstance(gains, CascadeGains):
-            raise TypeError(f"gains must be a CascadeGains or a preset name, got {type(gains).__name__}")
-        self.gains = gains
-        self.dt = _wp.positive("dt", dt)
-        self.limits = np.asarray(action_limits, float)
-        self.quirk = paper_pitch_quirk
-        self._pose = _PIDTerm(gains.pose, self.dt)
-        self._velocity = _PIDTerm(gains.velocity, self.dt)
-        self.set_goal(goal)
-
-    def set_goal(self, goal) -> None:
-        self.goal = check_goal(goal)
+        _Baseline.__init__(self, goal, _resolve_gains(gains, CASCADE_PRESETS, CascadeGains), dt, action_limits,
+                           paper_pitch_quirk)  # fmt: skip
+        self._pose = _PIDTerm(self.gains.pose, self.dt)
+        self._velocity = _PIDTerm(self.gains.velocity, self.dt)
 
     def reset(self) -> None:
         self._pose.reset()
