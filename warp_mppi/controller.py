@@ -1,15 +1,18 @@
 """MPPI controller: configuration, device buffers and the command loop.
 
-One :meth:`MPPIController.command` is five Warp launches on preallocated buffers, replayed as a
-CUDA graph on GPUs:
+One :meth:`MPPIController.command` is a handful of Warp launches on preallocated buffers, captured
+once and replayed as a CUDA graph on GPUs:
 
-1. ``rollout_kernel`` (dim K): noise, integration, stage/control/collision/terminal costs;
-2. ``weights_kernel``: softmin weights, ESS, cost statistics;
-3. ``update_kernel`` (dim T): U += sum_k w_k eps_k;
-4. ``smooth_shift_kernel`` (dim T+1): Savitzky-Golay (or identity) over [U; tail], clipped;
-5. ``commit_kernel`` (dim T): shifted plan, physical command, next seed.
+1. ``rollout_kernel`` (dim K; on the CPU split into slices launched from threads): noise, integration,
+   stage/control/collision/terminal costs;
+2. ``weights_kernel`` (one block): softmin weights, ESS, cost statistics;
+3. ``update_kernel`` (a block per step): U += sum_k w_k eps_k;
+4. smoothing and shift: Savitzky-Golay (or identity) over [U; tail], clipped, the shifted plan, the
+   physical command and the next seed (``smooth_commit_block_kernel`` on CUDA,
+   ``smooth_shift_kernel`` + ``commit_kernel`` on the CPU).
 
-Then one copy of a 14-float array brings the command and statistics to the host.
+On CUDA the state is copied in from, and the 14-float ``out`` array (command and statistics) back to,
+pinned host buffers inside the graph; on the CPU they are the device buffers.
 """
 
 from __future__ import annotations
@@ -207,6 +210,8 @@ class MPPIController:
         self._model = _wp.vehicle_model(vehicle, current)
         goal = check_goal(goal)
         K, T = cfg.samples, cfg.horizon
+        if dev.is_cuda and T + 1 > 1024:
+            raise ValueError(f"horizon must be <= 1023 on CUDA (one block smooths the plan), got {T}")
         limits = np.array(cfg.action_limits)
         std = np.array(cfg.noise_std)
 
