@@ -469,6 +469,10 @@ class MPPIController:
     @property
     def rollout_positions(self) -> np.ndarray:
         """(K, T+1, 3) sampled positions of the last command (needs ``config.store_rollouts``)."""
+        return self.rollout_positions_of(slice(None))
+
+    def rollout_positions_of(self, samples) -> np.ndarray:
+        """(n, T+1, 3) sampled positions of the chosen ``samples`` (indices or a slice) of the last command."""
         if not self.config.store_rollouts:
             raise RuntimeError("rollout positions are kept only with MPPIConfig(store_rollouts=True)")
-        return self._positions.numpy().astype(np.float64)
+        return self._positions.numpy()[samples].astype(np.float64)

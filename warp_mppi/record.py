@@ -29,6 +29,7 @@ from .obstacles import Cylinder
 from .scenario import Scenario, axis_errors
 
 HULL_SIZE = (2.6, 1.5, 1.6)  # m, RexROV2 bounding box (length, width, height)
+SERIES_FLUSH_STEPS = 50  # plot rows are sent in bulk every this many steps, and on close
 
 
 def _z_to(axis: np.ndarray) -> np.ndarray:
@@ -97,7 +98,10 @@ class Recorder:
             collapse_panels=True,
         )
         self.rec.save(self.path, default_blueprint=blueprint)
-        self._path_points: list[np.ndarray] = []
+        self._path = np.empty((1024, 3), dtype=np.float32)  # grows by doubling
+        self._path_len = 0
+        self._series: dict[str, tuple[list, list, list]] = {}  # entity -> steps, times, rows
+        self._poses: tuple[list, list, list] = ([], [], [])  # vehicle transforms, sent in bulk too
         self._log_static()
         self._log_state(0, 0.0, scenario.start)
 
@@ -148,45 +152,90 @@ class Recorder:
     def _log_state(self, step: int, sim_time: float, state: np.ndarray) -> None:
         rr, rec = self.rr, self.rec
         self._set_time(step, sim_time)
-        rec.log("world/vehicle", rr.Transform3D(translation=state[:3], quaternion=state[3:7]))
-        self._path_points.append(np.array(state[:3], dtype=np.float32))
-        rec.log("world/path", rr.LineStrips3D([np.array(self._path_points)], colors=[(240, 200, 40)]))
+        steps, times, poses = self._poses
+        steps.append(step)
+        times.append(sim_time)
+        poses.append(np.asarray(state[:7], dtype=np.float64))
+        if self._path_len == len(self._path):
+            self._path = np.concatenate([self._path, np.empty_like(self._path)])
+        self._path[self._path_len] = state[:3]
+        self._path_len += 1
+        rec.log("world/path", rr.LineStrips3D([self._path[: self._path_len]], colors=[(240, 200, 40)]))
+
+    def _scalars(self, entity: str, step: int, sim_time: float, values) -> None:
+        """Buffer one row of a plot; rows (and vehicle poses) go out in bulk with send_columns every
+        SERIES_FLUSH_STEPS steps and on :meth:`close`."""
+        steps, times, rows = self._series.setdefault(entity, ([], [], []))
+        steps.append(step)
+        times.append(sim_time)
+        rows.append(np.asarray(values, dtype=np.float64))
+
+    def _flush_series(self) -> None:
+        rr = self.rr
+        steps, times, poses = self._poses
+        if steps:
+            p = np.array(poses)
+            self.rec.send_columns(
+                "world/vehicle",
+                indexes=[rr.TimeColumn("step", sequence=steps), rr.TimeColumn("sim_time", duration=times)],
+                columns=rr.Transform3D.columns(translation=p[:, :3], quaternion=p[:, 3:7]),
+            )
+            for buf in self._poses:
+                buf.clear()
+        for entity, (steps, times, rows) in self._series.items():
+            if not steps:
+                continue
+            width = len(rows[0])
+            self.rec.send_columns(
+                entity,
+                indexes=[rr.TimeColumn("step", sequence=steps), rr.TimeColumn("sim_time", duration=times)],
+                columns=rr.Scalars.columns(scalars=np.concatenate(rows)).partition([width] * len(rows)),
+            )
+            steps.clear()
+            times.clear()
+            rows.clear()
 
     def log_step(self, step: int, sim_time: float, state, command, thrusts, controller, compute_ms: float) -> None:
         """Log control step ``step`` (0-based), ending at ``sim_time`` (s) in plant ``state`` (13,)."""
         from .controller import MPPIController
 
-        rr, rec = self.rr, self.rec
         state = np.asarray(state, float)
         self._log_state(step + 1, sim_time, state)
         err = axis_errors(state[None], controller.goal)[0]
-        rec.log("plots/error/position", rr.Scalars(err[:3]))
-        rec.log("plots/error/angle", rr.Scalars(err[3:]))
-        rec.log("plots/wrench", rr.Scalars(np.asarray(command, float)))
-        rec.log("plots/thrust", rr.Scalars(np.asarray(thrusts, float)))
-        rec.log("plots/compute_ms", rr.Scalars([compute_ms]))
+        k = step + 1
+        self._scalars("plots/error/position", k, sim_time, err[:3])
+        self._scalars("plots/error/angle", k, sim_time, err[3:])
+        self._scalars("plots/wrench", k, sim_time, command)
+        self._scalars("plots/thrust", k, sim_time, thrusts)
+        self._scalars("plots/compute_ms", k, sim_time, [compute_ms])
+        if k % SERIES_FLUSH_STEPS == 0:
+            self._flush_series()
         if not isinstance(controller, MPPIController) or controller.info is None:
             return
         info = controller.info
-        rec.log("plots/ess", rr.Scalars([info.ess]))
+        self._scalars("plots/ess", k, sim_time, [info.ess])
         if np.isfinite(info.min_cost):
-            rec.log("plots/cost", rr.Scalars([info.min_cost, info.mean_cost]))
+            self._scalars("plots/cost", k, sim_time, [info.min_cost, info.mean_cost])
+        rr, rec = self.rr, self.rec
         rec.log("world/plan", rr.LineStrips3D([controller.predict(state)[:, :3]], colors=[(80, 220, 255)], radii=0.04))
         if self.rollouts and controller.config.store_rollouts:
             w = controller.weights
-            k = len(w)
-            n = min(self.rollouts, k)
+            n = min(self.rollouts, len(w))
             best = int(np.argmax(w))
-            others = np.linspace(0, k - 1, n, dtype=int)
+            others = np.linspace(0, len(w) - 1, n, dtype=int)
             idx = np.unique(np.concatenate([[best], others]))[:n]
             if best not in idx:
                 idx[-1] = best
-            pos = controller.rollout_positions[idx]
-            rec.log("world/rollouts", rr.LineStrips3D(pos, colors=_weight_colors(w[idx]), radii=0.01))
+            pos = controller.rollout_positions_of(idx)
+            rec.log(
+                "world/rollouts",
+                rr.LineStrips3D(pos.astype(np.float32), colors=_weight_colors(w[idx]), radii=0.01),
+            )
 
     def close(self) -> None:
         """Flush and close the file (idempotent)."""
         if self.rec is not None:
+            self._flush_series()
             self.rec.flush()
             self.rec.disconnect()
             self.rec = None
