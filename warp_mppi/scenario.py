@@ -389,12 +389,13 @@ def run(
         u = controller.command(measured)
         compute[k] = (time.perf_counter() - t0) * 1e3
         x = sim.step(u, scenario.control_period)[0]
-        commands[k], thrusts[k], states[k + 1], goal_index[k] = u, sim.thrusts[0], x, wp_i
+        f = sim.thrusts[0]
+        commands[k], thrusts[k], states[k + 1], goal_index[k] = u, f, x, wp_i
         if is_mppi and controller.info is not None:
             cost[k], ess[k] = controller.info.min_cost, controller.info.ess
             infeasible += int(controller.info.all_infeasible)
         if recorder is not None:
-            recorder.log_step(k, (k + 1) * scenario.control_period, x, u, sim.thrusts[0], controller, compute[k])
+            recorder.log_step(k, (k + 1) * scenario.control_period, x, u, f, controller, compute[k])
         if progress is not None:
             progress(k + 1, steps)
     t = np.arange(steps + 1) * scenario.control_period

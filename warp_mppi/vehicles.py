@@ -179,10 +179,6 @@ class Vehicle:
         """rho g V - m g (N); positive means the vehicle rises."""
         return self.buoyancy_force - self.weight
 
-    def with_buoyancy(self, buoyancy: str) -> Vehicle:
-        """The same vehicle with another buoyancy variant (see :func:`rexrov2`)."""
-        return rexrov2(variant=self.variant, buoyancy=buoyancy)
-
 
 def _check_choice(name: str, value: str, allowed: tuple[str, ...]) -> None:
     if value not in allowed:
