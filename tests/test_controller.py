@@ -361,3 +361,21 @@ def test_thread_count_does_not_change_results():
     for _ in range(3):
         np.testing.assert_array_equal(a.command(START), b.command(START))
     np.testing.assert_array_equal(a.costs, b.costs)
+
+
+def test_no_warp_allocation_in_steady_state(monkeypatch):
+    """After the first command, command() creates no Warp array (no device memory) on the CPU."""
+    ctl = controller(samples=500, obstacles=[Sphere([5.0, 0.0, -50.0], 1.0)])
+    ctl.command(START)
+    created = []
+    original = wp.array.__init__
+
+    def counting_init(self, *args, **kwargs):
+        created.append(1)
+        original(self, *args, **kwargs)
+
+    monkeypatch.setattr(wp.array, "__init__", counting_init)
+    for _ in range(20):
+        ctl.command(START)
+    monkeypatch.undo()
+    assert created == []

@@ -167,3 +167,30 @@ def test_cli_bad_input_exit_2(args, word, capsys, tmp_path, monkeypatch):
     assert cli.main(args) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and word in err
+
+
+@pytest.mark.parametrize(
+    "args, word",
+    [
+        (["--out", "/proc/warp-mppi-out"], "cannot be"),
+        (["--duration", "-2"], "duration"),
+        (["--task", "sideways"], "scenario"),
+    ],
+)
+def test_script_bad_input_exit_2_without_traceback(args, word, monkeypatch, capsys):
+    assert run_script("buoyancy.py", [*SHORT, *args], monkeypatch) == 2
+    err = capsys.readouterr().err
+    assert word in err and "Traceback" not in err
+
+
+def test_no_rerun_without_recording():
+    import subprocess
+
+    code = (
+        "import sys\n"
+        "from warp_mppi import cli\n"
+        "assert cli.main(['run', 'forward', '--controller', 'pid', '--duration', '1']) == 0\n"
+        "print('rerun' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip().splitlines()[-1] == "False"
