@@ -1,6 +1,7 @@
 """The Warp model against the float64 reference, physics properties, integrators."""
 
 import dataclasses
+import zlib
 
 import numpy as np
 import pytest
@@ -26,7 +27,7 @@ def block_relative_error(a, b):
 @pytest.mark.parametrize("variant", ["plant", "controller"])
 @pytest.mark.parametrize("buoyancy", BUOYANCIES)
 def test_derivative_matches_reference(variant, buoyancy):
-    rng = np.random.default_rng(hash((variant, buoyancy)) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(f"{variant}-{buoyancy}".encode()))
     v = rexrov2(variant, buoyancy)
     x = ref.random_states(rng, N)
     u = ref.random_wrenches(rng, N)
