@@ -38,8 +38,8 @@ def main(argv=None) -> int:
         p.error("--values needs exactly one --sweep")
     for sweep in args.sweep:
         values = args.values or DEFAULTS[sweep]
-        cases = [case_for(sweep, v) for v in values]
-        results = run_cases(args, cases, stem=lambda c, s=sweep, it=iter(values): f"sweep_{s}_{next(it)}")
+        cases = [{**case_for(sweep, v), "label": f"sweep_{sweep}_{v}"} for v in values]
+        results = run_cases(args, cases, stem=lambda c: c["label"])
         rows = []
         for value, (_, r) in zip(values, results):
             m = r.metrics

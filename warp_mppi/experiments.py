@@ -48,10 +48,19 @@ class Progress:
 
 
 def run_cases(args, cases: Iterable[dict], *, stem: Callable[[dict], str]) -> list[tuple[dict, Result]]:
-    """Run each case (keyword arguments of :func:`warp_mppi.cli.run_case`) with the common flags."""
+    """Run each case (keyword arguments of :func:`warp_mppi.cli.run_case`, plus an optional ``label``)
+    with the common flags; ``stem(case)`` names its files."""
     cases = list(cases)
     out = check_out_dir(args.out) if args.out else None
     rec_dir = check_out_dir(args.record) if args.record else None
+    if not args.force:  # refuse before running anything, not after the first case
+        for case in cases:
+            name = stem(case)
+            taken = [out / f"{name}{ext}" for ext in (".csv", ".json")] if out else []
+            taken += [rec_dir / f"{name}.rrd"] if rec_dir else []
+            for path in taken:
+                if path.exists():
+                    raise UsageError(f"{path} exists; pass --force to overwrite it")
     progress = Progress(len(cases))
     done = []
     for case in cases:
