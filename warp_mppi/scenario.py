@@ -391,9 +391,10 @@ def run(
         x = sim.step(u, scenario.control_period)[0]
         f = sim.thrusts[0]
         commands[k], thrusts[k], states[k + 1], goal_index[k] = u, f, x, wp_i
-        if is_mppi and controller.info is not None:
-            cost[k], ess[k] = controller.info.min_cost, controller.info.ess
-            infeasible += int(controller.info.all_infeasible)
+        info = controller.info if is_mppi else None
+        if info is not None:
+            cost[k], ess[k] = info.min_cost, info.ess
+            infeasible += int(info.all_infeasible)
         if recorder is not None:
             recorder.log_step(k, (k + 1) * scenario.control_period, x, u, f, controller, compute[k])
         if progress is not None:
