@@ -6,7 +6,7 @@ from .costs import CostWeights, Obstacle, in_collision, stage_cost, terminal_cos
 from .dynamics import VehicleModel, integrate, state_position, vec13
 
 # CUDA only (Warp ignores it for CPU builds): approximate division, square root and logarithm. The
-# rollout of K = 2000 samples is latency-bound on a GPU; this takes a command from 0.131 to 0.098 ms on
+# rollout of K = 2000 samples is latency-bound on a GPU; this takes a command from 0.131 to 0.097 ms on
 # an H100. Infinities (collisions) and the isfinite checks of reduce.py are unaffected.
 wp.set_module_options({"fast_math": True})
 
