@@ -11,13 +11,13 @@ Errors (unknown names, bad values, unwritable paths) print one line and exit wit
 from __future__ import annotations
 
 import argparse
-import json
 import pathlib
 import sys
 import tempfile
 
 import numpy as np
 
+from .controller import MPPIConfig
 from .scenario import CONTROLLERS, SCENARIOS, get_scenario, make_controller, run, summary_line
 from .vehicles import BUOYANCIES
 
@@ -118,8 +118,6 @@ def run_case(
     ``state_noise`` (13,) adds Gaussian noise to the measured state, drawn from a generator seeded
     with ``seed``.
     """
-    from .controller import MPPIConfig
-
     if buoyancy is not None and buoyancy not in BUOYANCIES:
         raise UsageError(f"buoyancy must be one of {', '.join(BUOYANCIES)}; got {buoyancy!r}")
     if controller not in CONTROLLERS:
@@ -208,8 +206,7 @@ def main(argv=None) -> int:
         return 130
     print(summary_line(result))
     if json_path is not None:
-        meta = {"scenario": result.scenario, "controller": result.controller, "buoyancy": result.buoyancy}
-        json_path.write_text(json.dumps({**meta, "metrics": result.metrics}, indent=2))
+        json_path.write_text(result.metrics_json())
         print(f"metrics written to {json_path}")
     if args.record:
         print(f"recording written to {args.record}; open it with: rerun {args.record}")

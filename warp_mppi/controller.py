@@ -230,7 +230,6 @@ class MPPIController:
         s.dt = cfg.dt
         s.method = _wp.integrator_id(cfg.integrator)
         self._sampling = s
-        self._action_scale = wp.spatial_vector(*limits)
         self._limits = limits
 
         # Host staging: pinned on CUDA so the graph copies in and out; on CPU the device arrays are host.
@@ -244,7 +243,7 @@ class MPPIController:
             self._predicted = wp.zeros(T + 1, dtype=dynamics.vec13)
             self._goal = wp.array(goal[None].astype(np.float32), dtype=dynamics.vec13)
             self._plan = wp.zeros(T, dtype=wp.spatial_vector)
-            self._smoothed = wp.zeros(T + 1, dtype=wp.spatial_vector)
+            self._smoothed = None if dev.is_cuda else wp.zeros(T + 1, dtype=wp.spatial_vector)  # CPU smoothing
             self._seed = wp.array([cfg.seed], dtype=int)
             self._costs = wp.zeros(K, dtype=float)
             self._sample_weights = wp.zeros(K, dtype=float)
@@ -356,12 +355,12 @@ class MPPIController:
                   device=dev, **blocks)  # fmt: skip
         if dev.is_cuda:  # one block: the command, the shift and the next seed in one launch
             wp.launch(reduce.smooth_commit_block_kernel, dim=cfg.horizon + 1, block_dim=cfg.horizon + 1,
-                      inputs=[self._filter, self._tail, self._action_scale], outputs=[self._plan, self._out, self._seed],
+                      inputs=[self._filter, self._tail, self._sampling.action_scale], outputs=[self._plan, self._out, self._seed],
                       device=dev)  # fmt: skip
         else:
             wp.launch(reduce.smooth_shift_kernel, dim=cfg.horizon + 1, inputs=[self._plan, self._filter, self._tail],
                       outputs=[self._smoothed], device=dev)  # fmt: skip
-            wp.launch(reduce.commit_kernel, dim=cfg.horizon, inputs=[self._smoothed, self._action_scale],
+            wp.launch(reduce.commit_kernel, dim=cfg.horizon, inputs=[self._smoothed, self._sampling.action_scale],
                       outputs=[self._plan, self._out, self._seed], device=dev)  # fmt: skip
         if dev.is_cuda:
             wp.copy(self._host_out, self._out)

@@ -25,6 +25,7 @@ import pathlib
 
 import numpy as np
 
+from .controller import MPPIController
 from .obstacles import Cylinder
 from .scenario import Scenario, axis_errors
 
@@ -197,8 +198,6 @@ class Recorder:
 
     def log_step(self, step: int, sim_time: float, state, command, thrusts, controller, compute_ms: float) -> None:
         """Log control step ``step`` (0-based), ending at ``sim_time`` (s) in plant ``state`` (13,)."""
-        from .controller import MPPIController
-
         state = np.asarray(state, float)
         self._log_state(step + 1, sim_time, state)
         err = axis_errors(state[None], controller.goal)[0]

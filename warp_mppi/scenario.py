@@ -13,8 +13,8 @@ import numpy as np
 
 from . import _wp
 from .controller import MPPIConfig, MPPIController, check_goal, make_goal
-from .obstacles import Cylinder, check_obstacles, clearance
-from .pid import PID, CascadePID, euler_from_rotation
+from .obstacles import Cylinder, Sphere, check_obstacles, clearance
+from .pid import PID, CascadePID, _rotation, euler_from_rotation
 from .sim import Simulator
 from .vehicles import BUOYANCIES, rexrov2
 
@@ -121,8 +121,6 @@ def _file_goal(value, where: str) -> np.ndarray:
 
 
 def _file_obstacle(entry, where: str):
-    from .obstacles import Sphere
-
     if not isinstance(entry, dict) or entry.get("type") not in ("cylinder", "sphere"):
         raise ValueError(f"{where} must be an object with type 'cylinder' or 'sphere', got {entry!r}")
     keys = {"cylinder": {"type", "p1", "p2", "radius"}, "sphere": {"type", "center", "radius"}}[entry["type"]]
@@ -232,6 +230,11 @@ class Result:
     goal_index: np.ndarray
     metrics: dict
 
+    def metrics_json(self) -> str:
+        """The labels and metrics as JSON text."""
+        meta = {"scenario": self.scenario, "controller": self.controller, "buoyancy": self.buoyancy}
+        return json.dumps({**meta, "metrics": self.metrics}, indent=2, default=float)
+
     def save(self, directory, *, stem: str | None = None, overwrite: bool = False) -> list[pathlib.Path]:
         """Write ``<stem>.csv`` (time series) and ``<stem>.json`` (metrics) into ``directory``.
 
@@ -254,15 +257,12 @@ class Result:
                     [f"{self.time[i]:.3f}", *self.states[i], *self.commands[i], *self.thrusts[i],
                      self.cost[i], self.ess[i], self.compute_ms[i], int(self.goal_index[i])]
                 )  # fmt: skip
-        meta = {"scenario": self.scenario, "controller": self.controller, "buoyancy": self.buoyancy}
-        paths[1].write_text(json.dumps({**meta, "metrics": self.metrics}, indent=2, default=float))
+        paths[1].write_text(self.metrics_json())
         return paths
 
 
 def axis_errors(states: np.ndarray, goal: np.ndarray) -> np.ndarray:
     """(N, 6) world position error p - p_g and attitude error Euler(R_g^T R) (roll, pitch, yaw)."""
-    from .pid import _rotation
-
     rg = _rotation(goal[3:7])
     ang = np.array([euler_from_rotation(rg.T @ _rotation(q)) for q in states[:, 3:7]])
     return np.hstack([states[:, :3] - goal[:3], ang])
