@@ -12,7 +12,7 @@ import warp as wp
 
 from warp_mppi.kernels import costs as kcosts
 from warp_mppi.kernels import reduce
-from warp_mppi import rexrov2
+from warp_mppi import load, rexrov2
 from warp_mppi.obstacles import pack as obstacle_buffer
 from warp_mppi.control import MPPIConfig, MPPIController
 from warp_mppi.control.mppi import savgol_matrix
@@ -46,6 +46,8 @@ def reference_costs(ctl, x0, plan, noise, samples):
     def err(x):
         return np.concatenate([x[:3] - goal[:3], [quat_angle(x[3:7], goal[3:7])], x[7:] - goal[7:]])
 
+    centres_body = np.array([s.center for s in v.collision_spheres])
+    radii = np.array([s.radius for s in v.collision_spheres]) + cfg.collision_margin  # the margin inflates each
     out = []
     for k in samples:
         x, total = x0.copy(), 0.0
@@ -55,8 +57,8 @@ def reference_costs(ctl, x0, plan, noise, samples):
             x = ref.step(v, x, tau, cfg.dt, cfg.integrator)
             e = err(x)
             total += e @ (q * e) + cfg.temperature * plan[t] @ (eps / std**2)
-            centres = x[:3] + ctl.collision_spheres[:, :3] @ ref.rotation(x[3:7]).T  # the body's spheres
-            if np.any(clearance(ctl.obstacles, centres) <= ctl.collision_spheres[:, 3]):
+            centres = x[:3] + centres_body @ ref.rotation(x[3:7]).T  # the body's spheres
+            if np.any(clearance(ctl.obstacles, centres) <= radii):
                 total = np.inf
                 break
         if np.isfinite(total):
@@ -68,8 +70,8 @@ def reference_costs(ctl, x0, plan, noise, samples):
 
 @pytest.mark.parametrize("with_obstacles", [False, True])
 def test_rollout_costs_match_reference(with_obstacles):
-    obstacles = [Cylinder([3.4, -5.0, -50.0], [3.4, 5.0, -50.0], 0.4), Sphere([1.5, 0.0, -51.6], 0.3)]
-    ctl = controller(samples=64, noise_std=0.3, obstacles=obstacles if with_obstacles else ())
+    obstacles = [Cylinder([3.5, -5.0, -50.0], [3.5, 5.0, -50.0], 0.4), Sphere([1.5, 0.0, -51.7], 0.3)]
+    ctl = controller(samples=64, noise_std=0.3, collision_margin=0.1, obstacles=obstacles if with_obstacles else ())
     x0 = START.copy()
     x0[7:10] = [0.6, 0.1, 0.0]  # moving towards the cylinder
     ctl.command(x0)  # first call: plan becomes non-zero, so the control cost is exercised next
@@ -295,6 +297,32 @@ def test_pushed_into_the_sphere_margin_it_backs_off():
     assert min(clear) > 0.0 and clear[0] < 0.15
 
 
+def test_collision_margin_inflates_the_body_and_defaults_to_a_fraction_of_the_hull():
+    """Default: 0.12 x the hull length on every sphere (RexROV2 0.312 m, BlueROV2 Heavy 0.055 m); the
+    paper preset has none; an explicit margin is used as given, on the point body too."""
+    for name in ("rexrov2", "bluerov2-heavy"):
+        v = load(name, variant="controller")
+        radii = np.array([s.radius for s in v.collision_spheres])
+        ctl = MPPIController(MPPIConfig(samples=16, horizon=2), v, FORWARD)
+        assert ctl.collision_margin == pytest.approx(0.12 * v.hull.size[0])
+        np.testing.assert_allclose(ctl.collision_spheres[:, 3], radii + 0.12 * v.hull.size[0])
+    paper = MPPIController(MPPIConfig.paper(samples=16, horizon=2), rexrov2("controller"), FORWARD)
+    assert paper.collision_margin == 0.0 and paper.collision_spheres[:, 3].tolist() == [0.0]
+    point = controller(samples=16, horizon=2, collision_body="point", vehicle_radius=0.2, collision_margin=0.5)
+    assert point.collision_spheres[:, 3].tolist() == pytest.approx([0.7])
+
+
+def test_goal_within_the_margin_is_reported():
+    """A goal whose collision spheres clear a rock is fine without margin, reported with a larger one."""
+    v = rexrov2("controller")
+    rock = Sphere([12.2, 0.0, -50.0], 0.5)
+    gap = min(np.linalg.norm(FORWARD[:3] + s.center - rock.center) - s.radius - rock.radius for s in v.collision_spheres)
+    assert 0.05 < gap < 1.0
+    assert not controller(samples=16, horizon=2, collision_margin=gap - 0.02, obstacles=[rock]).goal_in_obstacle
+    with pytest.warns(RuntimeWarning, match="within collision_margin"):
+        assert controller(samples=16, horizon=2, collision_margin=gap + 0.02, obstacles=[rock]).goal_in_obstacle
+
+
 # -- closed loop -----------------------------------------------------------------------------------
 
 
@@ -342,6 +370,8 @@ BAD_CONFIG = [
     ({"integrator": "verlet"}, ValueError, "integrator"),
     ({"tail": "random"}, ValueError, "tail"),
     ({"vehicle_radius": -1.0}, ValueError, "vehicle_radius"),
+    ({"collision_margin": -0.1}, ValueError, r"collision_margin \(m\) must be a finite number >= 0"),
+    ({"collision_margin": float("nan")}, ValueError, "collision_margin"),
     ({"seed": -3}, ValueError, "seed"),
 ]
 

@@ -14,6 +14,7 @@ import warp as wp
 from warp_mppi import rexrov2
 from warp_mppi.control import MPPIBatch, MPPIConfig, MPPIController
 from warp_mppi.kernels import dynamics, rollout_lanes
+from warp_mppi.model import pack_vehicle
 from warp_mppi.obstacles import Cylinder, Sphere
 from warp_mppi.state import make_goal
 
@@ -21,7 +22,7 @@ START = make_goal([0.0, 0.0, -50.0])
 FORWARD = make_goal([10.0, 0.0, -50.0])
 # some of the samples hit them (none at the start), with the point body and with the vehicle's spheres
 OBSTACLES = [Cylinder([3.2, -5.0, -50.0], [3.2, 5.0, -50.0], 0.4), Sphere([2.4, 0.0, -51.2], 0.3)]
-HULL_OBSTACLES = [Cylinder([5.0, -5.0, -50.0], [5.0, 5.0, -50.0], 0.3), Sphere([2.0, 1.6, -50.0], 0.3)]
+HULL_OBSTACLES = [Cylinder([5.3, -5.0, -50.0], [5.3, 5.0, -50.0], 0.3), Sphere([2.0, 1.9, -50.0], 0.3)]
 DISTURBANCE = [40.0, -25.0, -300.0, 5.0, -8.0, 12.0]
 
 
@@ -56,8 +57,7 @@ def assert_same(a, b, steps=3):
         np.testing.assert_array_equal(b.noise, a.noise)
         np.testing.assert_array_equal(b.costs, a.costs)
         np.testing.assert_array_equal(b.disturbance, a.disturbance)
-        np.testing.assert_array_equal(b._engine._collided.numpy(), a._engine._collided.numpy())
-        np.testing.assert_array_equal(b._engine._escape.numpy(), a._engine._escape.numpy())
+        np.testing.assert_array_equal(b.escape_costs, a.escape_costs)  # > 0 exactly for the colliding samples
         if a.store_rollouts:
             np.testing.assert_array_equal(b.rollout_positions, a.rollout_positions)
         assert b.info == a.info
@@ -86,13 +86,13 @@ def test_lanes_match_scalar_when_every_sample_collides():
     a, b = controller("scalar", **kw), controller("lanes", **kw)
     assert_same(a, b)
     assert a.info.collided == 999 and a.info.all_infeasible and a.info.eta > 0.0
-    assert len(np.unique(a._escape.numpy())) > 100  # samples rank by their escape costs
+    assert len(np.unique(a.escape_costs)) > 100  # samples rank by their escape costs
 
 
 def test_lanes_match_scalar_for_a_coupled_model():
     """A non-diagonal mass matrix and coupled damping: the kernel for diagonal = damping_diagonal = 0."""
     vehicle = coupled_vehicle()
-    packed = MPPIController(MPPIConfig(samples=16, horizon=2), vehicle, FORWARD)._model
+    packed = pack_vehicle(vehicle)
     assert packed.diagonal == 0 and packed.damping_diagonal == 0
     kw = dict(samples=333, threads=2, noise_std=0.3, vehicle=vehicle, current=(0.1, 0.2, 0.0), collision_body="vehicle")
     assert_same(controller("scalar", **kw), controller("lanes", **kw), steps=2)
@@ -132,8 +132,9 @@ def test_lanes_batch_matches_scalar_batch():
         np.testing.assert_array_equal(b.command(x), a.command(x))
         np.testing.assert_array_equal(b.costs, a.costs)
         np.testing.assert_array_equal(b.noise, a.noise)
-        np.testing.assert_array_equal(b._positions.numpy(), a._positions.numpy())
-        np.testing.assert_array_equal(b._escape.numpy(), a._escape.numpy())
+        for env in range(3):
+            np.testing.assert_array_equal(b.rollout_positions_of(slice(None), env), a.rollout_positions_of(slice(None), env))
+        np.testing.assert_array_equal(b.escape_costs, a.escape_costs)
     assert a.info.collided[0] > 0 and a.info.collided[1] == 0
 
 

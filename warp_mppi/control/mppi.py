@@ -60,6 +60,7 @@ PRESETS = ("default", "paper")
 CPU_ROLLOUTS = ("lanes", "scalar")
 PAPER_NOISE_STD = (0.25, 0.25, 1.25, 0.25, 0.25, 0.25)
 DEFAULT_NOISE_STD = 0.25  # for vehicles whose file recommends none
+COLLISION_MARGIN_FRACTION = 0.12  # default collision_margin: this fraction of the hull length (RexROV2 0.31 m)
 MAX_SAMPLES = 1 << 22  # K beyond this exhausts memory long before it helps (4M samples)
 MAX_HORIZON = 4096
 # Threads: Warp's CPU code keeps one tile-arena pointer per module (warp/native/tile.h, not thread-local),
@@ -111,6 +112,11 @@ class MPPIConfig:
         collision_body: "point": the reference point, inflated by ``vehicle_radius``, as the paper;
             "vehicle": the vehicle's collision spheres placed by each sampled pose.
         vehicle_radius: radius (m, >= 0) of the point body.
+        collision_margin: clearance (m, >= 0) the plan keeps: every sphere of the collision body is
+            inflated by it in the rollouts, so that a sample counts as colliding this close to an
+            obstacle. It leaves room to brake or swerve when an unmodelled current or a lagging
+            disturbance estimate carries the vehicle off its plan. None =
+            ``COLLISION_MARGIN_FRACTION`` (0.12) x the vehicle's hull length (RexROV2: 0.31 m).
         max_obstacles: capacity of the obstacle buffer (>= 1); :meth:`MPPIController.set_obstacles`
             takes up to this many without a new allocation or graph capture.
         seed: RNG seed (0 ... 2^31 - 1).
@@ -145,6 +151,7 @@ class MPPIConfig:
     disturbance_bound: Sequence[float] | None = None
     collision_body: str = "vehicle"
     vehicle_radius: float = 0.0
+    collision_margin: float | None = None
     max_obstacles: int = 32
     seed: int = 0
     device: str = "cpu"
@@ -191,6 +198,8 @@ class MPPIConfig:
             set_("disturbance_bound", tuple(checks.vector("disturbance_bound", self.disturbance_bound, 6, low=0.0,
                                                           strict=True)))  # fmt: skip
         set_("vehicle_radius", checks.number("vehicle_radius (m)", self.vehicle_radius, low=0.0, high=1e3))
+        if self.collision_margin is not None:
+            set_("collision_margin", checks.number("collision_margin (m)", self.collision_margin, low=0.0, high=1e3))
         for name in ("noise_std", "disturbance_bound"):  # inf in float32 (huge weights: a reported cost overflow)
             if getattr(self, name) is not None and max(getattr(self, name)) > np.finfo(np.float32).max:
                 raise ValueError(f"{name} must be <= 3.4e38 (float32), got {list(getattr(self, name))}")
@@ -208,11 +217,12 @@ class MPPIConfig:
     @classmethod
     def paper(cls, **changes) -> MPPIConfig:
         """The settings of the paper's code (Nicolay et al., mppi-rexrov2 ``marine_paper.default.yaml``):
-        the vehicle as a point, no disturbance estimate, zero tail, no smoothing, lambda 0.06 on
-        normalised costs and per-axis noise (0.01, 0.01, 0.05, 0.01, 0.01, 0.01) x 25, i.e. heave
-        five times the other axes. ``changes`` override fields."""
+        the vehicle as a point without collision margin, no disturbance estimate, zero tail, no
+        smoothing, lambda 0.06 on normalised costs and per-axis noise (0.01, 0.01, 0.05, 0.01, 0.01,
+        0.01) x 25, i.e. heave five times the other axes. ``changes`` override fields."""
         paper = dict(temperature=0.06, noise_std=PAPER_NOISE_STD, smoothing=None, tail="zeros",
-                     estimate_disturbance=False, collision_body="point", vehicle_radius=0.0)  # fmt: skip
+                     estimate_disturbance=False, collision_body="point", vehicle_radius=0.0,
+                     collision_margin=0.0)  # fmt: skip
         return cls(**{**paper, **changes})
 
     @classmethod
@@ -442,7 +452,10 @@ class _MPPIBase:
             body = np.array([[0.0, 0.0, 0.0, cfg.vehicle_radius]])
         else:
             body = np.array([[*s.center, s.radius] for s in vehicle.collision_spheres])
-        self.collision_spheres = body  # (n, 4): centre (m, body FLU), radius (m)
+        self.collision_margin = (cfg.collision_margin if cfg.collision_margin is not None
+                                 else COLLISION_MARGIN_FRACTION * float(vehicle.hull.size[0]))  # fmt: skip
+        body[:, 3] += self.collision_margin
+        self.collision_spheres = body  # (n, 4): centre (m, body FLU), radius (m) with the margin
 
         method = integrator_id(cfg.integrator)
         weights, samplings = [], []
@@ -575,8 +588,8 @@ class _MPPIBase:
         self._goal_in_obstacle[env] = inside = bool(np.min(gaps) <= 0.0)
         if inside:
             warnings.warn(
-                f"{self._label(env)}: the goal position {goal[:3].tolist()} lies inside an obstacle; the vehicle will "
-                "stop at its boundary",
+                f"{self._label(env)}: the goal position {goal[:3].tolist()} puts the collision body inside an obstacle "
+                f"(or within collision_margin = {self.collision_margin:g} m of one); the vehicle will stop at its boundary",
                 RuntimeWarning,
                 stacklevel=4,
             )
@@ -775,7 +788,8 @@ class _EnvAccess:
 
     @property
     def goal_in_obstacle(self) -> bool:
-        """Whether the goal lies inside an obstacle (a RuntimeWarning said so)."""
+        """Whether the goal puts the collision body, with its ``collision_margin``, inside an obstacle (a
+        RuntimeWarning said so)."""
         return bool(self._engine._goal_in_obstacle[self._index])
 
     def set_obstacles(self, obstacles) -> None:
@@ -839,6 +853,13 @@ class _EnvAccess:
     def costs(self) -> np.ndarray:
         """(K,) rollout costs of the last command (+inf for collisions)."""
         return self._engine._costs.numpy()[self._index].astype(np.float64)
+
+    @property
+    def escape_costs(self) -> np.ndarray:
+        """(K,) escape costs of the last command: for a sample that collides, 100 x the horizon steps
+        lost to the collision plus the overlap (m) at the hit, what the plan is weighted by when no
+        sample is collision-free; 0 for a sample that does not collide."""
+        return self._engine._escape.numpy()[self._index].astype(np.float64)
 
     @property
     def weights(self) -> np.ndarray:
@@ -1205,6 +1226,11 @@ class MPPIBatch(_MPPIBase):
     def costs(self) -> np.ndarray:
         """(E, K) rollout costs of the last command (+inf for collisions)."""
         return self._costs.numpy().astype(np.float64)
+
+    @property
+    def escape_costs(self) -> np.ndarray:
+        """(E, K) escape costs of the last command (see :attr:`MPPIController.escape_costs`)."""
+        return self._escape.numpy().astype(np.float64)
 
     @property
     def weights(self) -> np.ndarray:

@@ -69,7 +69,7 @@ class ControllerNode(prm.ParameterNode):
             vehicle = load_vehicle(p.vehicle, "controller")
         except (ValueError, TypeError, OSError) as exc:
             raise prm.ParameterError("vehicle", str(exc)) from None
-        changes = {k: getattr(p, k) for k in ("samples", "horizon", "seed") if getattr(p, k) is not None}
+        changes = {k: getattr(p, k) for k in ("samples", "horizon", "seed", "collision_margin") if getattr(p, k) is not None}
         changes["device"] = p.device
         if p.rate is not None:
             changes["dt"] = 1.0 / p.rate

@@ -172,6 +172,8 @@ CONTROLLER = (
     Param("rate", None, "float", "control rate (Hz); the prediction step is 1/rate (default: 1/preset dt)",
           at_least(0.0, strict=True)),
     Param("seed", None, "int", "RNG seed (default: the preset's)", at_least(0)),
+    Param("collision_margin", None, "float", "clearance (m) the plan keeps from obstacles (default: the preset's)",
+          at_least(0.0)),
     Param("device", "cpu", "str", "Warp device: cpu, cuda or cuda:N", device),
     Param("goal", (), "floats", "initial goal [x, y, z] or [x, y, z, qx, qy, qz, qw] in world_frame; [] = none",
           lengths=(3, 7)),
