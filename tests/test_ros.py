@@ -32,7 +32,11 @@ from std_msgs.msg import Float64, Float64MultiArray
 
 from warp_mppi.ros import frames
 from warp_mppi.ros import messages as msgs
-from warp_mppi.ros._lib import Cylinder, MPPIController, Simulator, Sphere, load_vehicle, make_config, make_goal
+from warp_mppi import load
+from warp_mppi.control import MPPIConfig, MPPIController
+from warp_mppi.obstacles import Cylinder, Sphere
+from warp_mppi.sim import Simulator
+from warp_mppi.state import make_goal
 from warp_mppi.ros.controller_node import ControllerNode
 from warp_mppi.ros.params import ParameterError
 from warp_mppi.ros.sim_node import SimNode
@@ -154,9 +158,9 @@ def test_closed_loop_reaches_forward_goal(context):
     assert ctl.commands == int(seconds / 0.1)
 
     # The library's loop with the same controller and plant: the nodes add no change of their own.
-    lib = MPPIController(make_config("default", samples=K, horizon=T, seed=0), load_vehicle("rexrov2", "controller"),
+    lib = MPPIController(MPPIConfig(samples=K, horizon=T, seed=0), load("rexrov2", variant="controller"),
                          make_goal(GOAL))  # fmt: skip
-    plant = Simulator(load_vehicle("rexrov2", "plant", "neutral"))
+    plant = Simulator(load("rexrov2", variant="plant", buoyancy="neutral"))
     plant.reset(START)
     x = START
     for _ in range(int(seconds / 0.1)):
@@ -181,7 +185,7 @@ def test_demo_command_runs(tmp_path):
 def test_node_command_equals_library_command(context):
     ctl = controller_node(context, samples=500, horizon=20, seed=3, odometry_timeout=100.0)
     feed = Feeder(context, ctl)
-    lib = MPPIController(make_config("default", samples=500, horizon=20, seed=3), load_vehicle("rexrov2", "controller"),
+    lib = MPPIController(MPPIConfig(samples=500, horizon=20, seed=3), load("rexrov2", variant="controller"),
                          make_goal(GOAL))  # fmt: skip
     rng = np.random.default_rng(1)
     for k in range(3):  # three commands: the warm-started plan evolves the same way too
