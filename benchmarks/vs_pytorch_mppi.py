@@ -26,7 +26,7 @@ import time
 
 import numpy as np
 
-from warp_mppi import rexrov2
+from warp_mppi import files, rexrov2
 from warp_mppi.control import MPPIConfig, MPPIController
 from warp_mppi.state import make_goal
 
@@ -229,9 +229,8 @@ def main():
                 sweep += group(args.device, k, t, args.repeats, rollouts, n, with_torch, torch_repeats)
     print("\nsweep:")
     print_rows(sweep)
-    if args.json:
-        p = pathlib.Path(args.json)
-        p.write_text(json.dumps({"device": args.device, "headline": rows, "sweep": sweep}, indent=2))
+    if args.json:  # atomically, and never over a file that appeared during the run
+        files.write_text(args.json, json.dumps({"device": args.device, "headline": rows, "sweep": sweep}, indent=2))
 
 
 if __name__ == "__main__":
