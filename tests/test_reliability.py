@@ -49,6 +49,20 @@ def test_goal_inside_obstacle_is_reported():
     assert not ctl.goal_in_obstacle
 
 
+@pytest.mark.filterwarnings("ignore:MPPI. no sampled trajectory")
+def test_collision_margin_keeps_the_hull_clear_under_an_unknown_current():
+    """Seed 8 of the robustness suite's current condition (0.3 m/s across the path, unknown to MPPI):
+    with the bare spheres the current carries the hull into the second cylinder, with the default
+    collision margin it passes clear and still reaches the goal."""
+    sc = get_scenario("obstacles", current=(0.0541, 0.2951, 0.0))
+    metrics = {}
+    for margin in (0.0, None):
+        cfg = MPPIConfig(state_weights=sc.state_weights, seed=8, collision_margin=margin)
+        metrics[margin] = run(sc, MPPIController(cfg, rexrov2("controller"), sc.waypoints[0], sc.obstacles)).metrics
+    assert metrics[0.0]["min_hull_clearance"] < 0.0 < metrics[None]["min_hull_clearance"]
+    assert metrics[None]["collisions"] == 0 and metrics[None]["final_error"] < 0.05
+
+
 def test_corrupt_measurements_are_held_and_counted():
     sc = get_scenario("forward", duration=3.0)
 
