@@ -76,7 +76,10 @@ def test_cuda_controller_graph_replay_is_reproducible():
 
 
 def test_cuda_weights_and_update_match_numpy():
-    ctl = MPPIController(MPPIConfig(samples=3000, horizon=12, device=CUDA), rexrov2("controller"), GOAL)
+    """Softmin weights of the normalised costs and the plan update, then the shift with a zero tail
+    (no smoothing, so that the update can be checked by hand)."""
+    cfg = MPPIConfig(samples=3000, horizon=12, device=CUDA, temperature=0.06, smoothing=None, tail="zeros")
+    ctl = MPPIController(cfg, rexrov2("controller"), GOAL)
     ctl.command(START)
     plan_before = ctl.plan / ctl.action_limits
     ctl.command(START)
