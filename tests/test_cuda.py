@@ -57,6 +57,12 @@ def test_cuda_graph_equals_eager_launches():
     for _ in range(3):
         np.testing.assert_array_equal(graph.command(START), eager.command(START))
     np.testing.assert_array_equal(graph.costs, eager.costs)
+    for step in range(4):  # measurements that move: the disturbance observer updates inside the graph
+        x = START.copy()
+        x[0], x[7] = 0.05 * step, 0.1 * step
+        np.testing.assert_array_equal(graph.command(x), eager.command(x))
+    np.testing.assert_array_equal(graph.disturbance, eager.disturbance)
+    assert not np.allclose(graph.disturbance, [0.0, 0.0, -900.0, 0.0, 0.0, 0.0])
     plain = MPPIController(cfg, rexrov2("controller"), GOAL)
     for _ in range(8):
         plain.command(START)
