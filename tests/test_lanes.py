@@ -57,7 +57,7 @@ def assert_same(a, b, steps=3):
         np.testing.assert_array_equal(b.noise, a.noise)
         np.testing.assert_array_equal(b.costs, a.costs)
         np.testing.assert_array_equal(b.disturbance, a.disturbance)
-        np.testing.assert_array_equal(b.escape_costs, a.escape_costs)  # > 0 exactly for the colliding samples
+        np.testing.assert_array_equal(b.escape_costs, a.escape_costs)  # > 0 for the samples that collide (or overflow)
         if a.store_rollouts:
             np.testing.assert_array_equal(b.rollout_positions, a.rollout_positions)
         assert b.info == a.info

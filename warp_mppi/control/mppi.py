@@ -894,6 +894,8 @@ class MPPIController(_EnvAccess, _MPPIBase):
         current: world-frame current (3,) m/s known to the prediction model, or None.
 
     ``goal_in_obstacle`` tells (and a RuntimeWarning says) when the goal lies inside an obstacle.
+    ``collision_spheres`` (n, 4: centre in body FLU, radius, m) is the body the rollouts check, each
+    radius including ``collision_margin`` (m, the config's or its default for this vehicle).
 
     Lifecycle: ``__init__`` validates and allocates every buffer, loads the kernels and, on CUDA,
     captures the whole command as one graph; :meth:`command` only launches (or replays the graph);
