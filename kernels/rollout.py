@@ -95,7 +95,8 @@ def sample_step(
 ):
     """One step of one sample: the action u_mean + eps (clipped, scaled), the state integrated over
     ``sampling.dt`` with integrator ``method``, and the stage plus control cost
-    q(x_t+1) + lambda u_mean^T Sigma^-1 eps. Returns (x_t+1, cost).
+    q(x_t+1, goal) + lambda u_mean^T Sigma^-1 eps, ``goal`` the reference of the step. Returns
+    (x_t+1, cost).
 
     Shared by :func:`rollout_kernel` and the CPU lanes driver (kernels/rollout_lanes.py), which passes
     ``method`` (``sampling.method``) and ``has_current`` (:func:`~kernels.dynamics.current_flag` of
@@ -107,88 +108,96 @@ def sample_step(
     return y, c
 
 
-@wp.kernel
-def rollout_kernel(
-    model: VehicleModel,
-    weights: wp.array(dtype=CostWeights),
-    sampling: wp.array(dtype=Sampling),
-    x0: wp.array(dtype=vec13),
-    goal: wp.array(dtype=vec13),
-    plan: wp.array2d(dtype=wp.spatial_vector),
-    seed: wp.array(dtype=int),
-    current: wp.array(dtype=wp.vec3),
-    disturbance: wp.array(dtype=wp.spatial_vector),
-    obstacles: wp.array2d(dtype=Obstacle),
-    obstacle_count: wp.array(dtype=int),
-    body: wp.array(dtype=wp.vec4),
-    store_positions: int,
-    sample_offset: int,
-    costs: wp.array2d(dtype=float),
-    noise: wp.array3d(dtype=wp.spatial_vector),
-    collided: wp.array2d(dtype=int),
-    escape: wp.array2d(dtype=float),
-    positions: wp.array3d(dtype=wp.vec3),
-):
-    """Sample k of environment e: S_ek = sum_t [q_e(x_t) + lambda_e U_et^T Sigma_e^-1 eps_ekt] + phi_e(x_T);
-    +inf on collision, and then escape[e, k] = ESCAPE_STEP (T - t_hit) + overlap (m) at the hit, the
-    cost the reduction ranks samples by when none of them is collision-free (0 otherwise).
+@wp.struct
+class RolloutInputs:
+    """Everything a rollout launch reads and writes, shared by :func:`rollout_kernel` and the CPU lanes
+    driver (kernels/rollout_lanes.py), so that the two cannot drift apart. Per environment (leading
+    dimension E): ``weights[e]``, ``sampling[e]``, the state ``x0[e]``, the reference
+    ``reference[e, t]`` (the desired state after step t, kernels/reference.py), the plan
+    ``plan[e, :]``, the noise seed ``seed[e]``, ``current[e]`` (world, m/s), ``disturbance[e]``
+    (world force N, body moment N m) and the first ``obstacle_count[e]`` obstacles of
+    ``obstacles[e, :]``; the model and the ``body`` spheres are shared. Outputs: costs[e, k],
+    noise[e, :, k], collided[e, k], escape[e, k] and, if ``store_positions``, positions[e, k, 0..T]."""
 
-    E environments of K samples each: thread i handles the flat sample index i + ``sample_offset``
-    = e K + k (several launches may split the E K samples). Per environment (leading dimension E):
-    ``weights[e]``, ``sampling[e]``, the state ``x0[e]``, ``goal[e]``, the plan ``plan[e, :]``, the
-    noise seed ``seed[e]``, ``current[e]`` (world, m/s), ``disturbance[e]`` (world force N, body
-    moment N m) and the first ``obstacle_count[e]`` obstacles of ``obstacles[e, :]``; the model and
-    the ``body`` spheres are shared. A sample stops at its first collision of a body sphere with an
-    obstacle. Writes costs[e, k], noise[e, :, k] (zero after the collision), collided[e, k],
-    escape[e, k] and, if ``store_positions``, positions[e, k, 0..T] (held at the collision point).
+    model: VehicleModel
+    weights: wp.array(dtype=CostWeights)
+    sampling: wp.array(dtype=Sampling)
+    x0: wp.array(dtype=vec13)
+    reference: wp.array2d(dtype=vec13)
+    plan: wp.array2d(dtype=wp.spatial_vector)
+    seed: wp.array(dtype=int)
+    current: wp.array(dtype=wp.vec3)
+    disturbance: wp.array(dtype=wp.spatial_vector)
+    obstacles: wp.array2d(dtype=Obstacle)
+    obstacle_count: wp.array(dtype=int)
+    body: wp.array(dtype=wp.vec4)
+    store_positions: int
+    costs: wp.array2d(dtype=float)
+    noise: wp.array3d(dtype=wp.spatial_vector)
+    collided: wp.array2d(dtype=int)
+    escape: wp.array2d(dtype=float)
+    positions: wp.array3d(dtype=wp.vec3)
+
+
+@wp.kernel
+def rollout_kernel(args: RolloutInputs, sample_offset: int):
+    """Sample k of environment e: S_ek = sum_t [q_e(x_t+1, r_et) + lambda_e U_et^T Sigma_e^-1 eps_ekt]
+    + phi_e(x_T, r_e,T-1), with r_et the reference of step t; +inf on collision, and then escape[e, k]
+    = ESCAPE_STEP (T - t_hit) + overlap (m) at the hit, the cost the reduction ranks samples by when
+    none of them is collision-free (0 otherwise).
+
+    E environments of K samples each (see :class:`RolloutInputs`): thread i handles the flat sample
+    index i + ``sample_offset`` = e K + k (several launches may split the E K samples). A sample stops
+    at its first collision of a body sphere with an obstacle; its noise is zero after the collision
+    and its positions are held at the collision point.
     """
     i = wp.tid() + sample_offset
-    n = costs.shape[1]
+    n = args.costs.shape[1]
     e = i // n
     k = i - e * n
-    horizon = plan.shape[1]
-    w = weights[e]
-    sp = sampling[e]
-    x = x0[e]
-    g = goal[e]
-    s = seed[e]
-    c = current[e]
-    d = disturbance[e]
+    horizon = args.plan.shape[1]
+    w = args.weights[e]
+    sp = args.sampling[e]
+    x = args.x0[e]
+    s = args.seed[e]
+    c = args.current[e]
+    d = args.disturbance[e]
     has_c = current_flag(c)
-    env_obstacles = obstacles[e]
-    n_obstacles = obstacle_count[e]
+    env_obstacles = args.obstacles[e]
+    n_obstacles = args.obstacle_count[e]
     total = float(0.0)
     hit = int(0)
     esc = float(0.0)
-    if store_positions != 0:
-        positions[e, k, 0] = state_position(x)
+    if args.store_positions != 0:
+        args.positions[e, k, 0] = state_position(x)
     for t in range(horizon):
         eps = sample_noise(s, k, t, horizon, sp.noise_std)
-        noise[e, t, k] = eps
-        x, step_cost = sample_step(model, w, sp, x, g, plan[e, t], eps, c, d, sp.method, has_c)
+        args.noise[e, t, k] = eps
+        g = args.reference[e, t]
+        x, step_cost = sample_step(args.model, w, sp, x, g, args.plan[e, t], eps, c, d, sp.method, has_c)
         p = state_position(x)
-        if store_positions != 0:
-            positions[e, k, t + 1] = p
+        if args.store_positions != 0:
+            args.positions[e, k, t + 1] = p
         total += step_cost
-        depth = collision_depth(env_obstacles, n_obstacles, body, x)
+        depth = collision_depth(env_obstacles, n_obstacles, args.body, x)
         if depth >= 0.0:
             hit = 1
             esc = ESCAPE_STEP * float(horizon - t) + depth
             for r in range(t + 1, horizon):
-                noise[e, r, k] = wp.spatial_vector()
-            if store_positions != 0:
+                args.noise[e, r, k] = wp.spatial_vector()
+            if args.store_positions != 0:
                 for r in range(t + 2, horizon + 1):
-                    positions[e, k, r] = p
+                    args.positions[e, k, r] = p
             break
     if hit == 0:
-        total += terminal_cost(x, g, w)
+        total += terminal_cost(x, args.reference[e, horizon - 1], w)
         if not wp.isfinite(total):  # overflow: the worst escape cost
             esc = ESCAPE_STEP * float(horizon + 1)
     else:
         total = wp.inf
-    costs[e, k] = total
-    collided[e, k] = hit
-    escape[e, k] = esc
+    args.costs[e, k] = total
+    args.collided[e, k] = hit
+    args.escape[e, k] = esc
 
 
 @wp.kernel

@@ -35,9 +35,9 @@ per lane from the vector loop.
 
 import warp as wp
 
-from .costs import CostWeights, Obstacle, obstacle_distance, sphere_center, terminal_cost
-from .dynamics import VehicleModel, current_flag, state_position, state_quat, vec13
-from .rollout import ESCAPE_STEP, Sampling, sample_noise, sample_step
+from .costs import obstacle_distance, sphere_center, terminal_cost
+from .dynamics import current_flag, state_position, state_quat, vec13
+from .rollout import ESCAPE_STEP, RolloutInputs, sample_noise, sample_step
 
 LANES = 16  # samples per thread: a multiple of the vector width (8 floats in ymm, 16 in zmm)
 
@@ -71,7 +71,8 @@ def make_kernel(
     """A new lanes kernel in a Warp module of its own; ``extra_cpu_flags`` are appended to Warp's CPU
     compiler flags (tests/test_lanes.py asks for LLVM's vectoriser remarks).
 
-    Launch with rollout_kernel's arguments, ``group_offset`` in place of ``sample_offset``: thread i
+    Launch with rollout_kernel's arguments (a :class:`~kernels.rollout.RolloutInputs`), ``group_offset``
+    in place of ``sample_offset``: thread i
     handles group g = i + group_offset of the E ceil(K / lanes) groups, environment e = g // ceil(K / lanes),
     samples k = lanes (g - e ceil(K / lanes)) + l, l < lanes, k < K, if current_flag(current[e]) is
     ``has_current`` (nothing otherwise). ``model`` and the samplings must have the flags and integrator
@@ -89,48 +90,32 @@ def make_kernel(
         options["cpu_compiler_flags"] = f"{flags} {extra_cpu_flags}"
 
     @wp.kernel(module="unique", module_options=options)
-    def rollout_lanes_kernel(
-        model: VehicleModel,
-        weights: wp.array(dtype=CostWeights),
-        sampling: wp.array(dtype=Sampling),
-        x0: wp.array(dtype=vec13),
-        goal: wp.array(dtype=vec13),
-        plan: wp.array2d(dtype=wp.spatial_vector),
-        seed: wp.array(dtype=int),
-        current: wp.array(dtype=wp.vec3),
-        disturbance: wp.array(dtype=wp.spatial_vector),
-        obstacles: wp.array2d(dtype=Obstacle),
-        obstacle_count: wp.array(dtype=int),
-        body: wp.array(dtype=wp.vec4),
-        store_positions: int,
-        group_offset: int,
-        costs: wp.array2d(dtype=float),
-        noise: wp.array3d(dtype=wp.spatial_vector),
-        collided: wp.array2d(dtype=int),
-        escape: wp.array2d(dtype=float),
-        positions: wp.array3d(dtype=wp.vec3),
-    ):
+    def rollout_lanes_kernel(args: RolloutInputs, group_offset: int):
         """rollout_kernel for the samples of group wp.tid() + group_offset (see make_kernel)."""
-        n = costs.shape[1]
+        n = args.costs.shape[1]
         per_env = (n + LANES - 1) // LANES
         grp = wp.tid() + group_offset
         e = grp // per_env
         base = (grp - e * per_env) * LANES
-        c = current[e]
+        c = args.current[e]
         if current_flag(c) != has_current:
             return  # the other kernel's environment
         # constants of this kernel: the branches on them fold away inside the lane loops
+        model = args.model
         model.diagonal = diagonal
         model.damping_diagonal = damping_diagonal
-        horizon = plan.shape[1]
-        w = weights[e]
-        sp = sampling[e]
-        x = x0[e]
-        g = goal[e]
-        s = seed[e]
-        d = disturbance[e]
-        env_obstacles = obstacles[e]
-        n_obstacles = obstacle_count[e]
+        horizon = args.plan.shape[1]
+        w = args.weights[e]
+        sp = args.sampling[e]
+        x = args.x0[e]
+        s = args.seed[e]
+        d = args.disturbance[e]
+        env_obstacles = args.obstacles[e]
+        n_obstacles = args.obstacle_count[e]
+        body = args.body
+        store_positions = args.store_positions
+        positions = args.positions
+        noise = args.noise
         X = lane_states()  # state component i of lane l
         E = lane_actions()  # noise of the step
         C = lane_points()  # a body sphere's centre
@@ -146,7 +131,8 @@ def make_kernel(
             elif store_positions != 0:
                 positions[e, base + l, 0] = wp.vec3(x[0], x[1], x[2])
         for t in range(horizon):
-            u_mean = plan[e, t]
+            u_mean = args.plan[e, t]
+            g = args.reference[e, t]
             # the step of every lane: noise, action, integration, stage cost (vectorised)
             for l in range(LANES):
                 eps = sample_noise(s, base + l, t, horizon, sp.noise_std)
@@ -205,11 +191,11 @@ def make_kernel(
                 )  # fmt: skip
                 cost = wp.inf
                 if hit[l] == LIVE:
-                    cost = total[l] + terminal_cost(xl, g, w)
+                    cost = total[l] + terminal_cost(xl, args.reference[e, horizon - 1], w)
                     if not wp.isfinite(cost):  # overflow: the worst escape cost
                         esc[l] = ESCAPE_STEP * float(horizon + 1)
-                costs[e, k] = cost
-                collided[e, k] = hit[l]
-                escape[e, k] = esc[l]
+                args.costs[e, k] = cost
+                args.collided[e, k] = hit[l]
+                args.escape[e, k] = esc[l]
 
     return rollout_lanes_kernel

@@ -37,14 +37,17 @@ def quat_angle(q, g):
     return np.arccos(np.clip(2 * d * d - 1, -1, 1))
 
 
-def reference_costs(ctl, x0, plan, noise, samples):
+def reference_costs(ctl, x0, plan, noise, samples, goals=None):
+    """Costs of ``samples`` in float64; ``goals`` (T, 13): the desired state after each step (None:
+    the goal at every step)."""
     cfg, v = ctl.config, ctl.vehicle
     q, qt = np.array(cfg.state_weights), np.array(cfg.terminal_weights)
     lim, std = ctl.action_limits, ctl.noise_std
-    goal = ctl.goal
+    goals = np.tile(ctl.goal, (cfg.horizon, 1)) if goals is None else goals
 
-    def err(x):
-        return np.concatenate([x[:3] - goal[:3], [quat_angle(x[3:7], goal[3:7])], x[7:] - goal[7:]])
+    def err(x, t):
+        g = goals[t]
+        return np.concatenate([x[:3] - g[:3], [quat_angle(x[3:7], g[3:7])], x[7:] - g[7:]])
 
     centres_body = np.array([s.center for s in v.collision_spheres])
     radii = np.array([s.radius for s in v.collision_spheres]) + cfg.collision_margin  # the margin inflates each
@@ -55,14 +58,14 @@ def reference_costs(ctl, x0, plan, noise, samples):
             eps = noise[k, t]
             tau = np.clip(plan[t] + eps, -1, 1) * lim
             x = ref.step(v, x, tau, cfg.dt, cfg.integrator)
-            e = err(x)
+            e = err(x, t)
             total += e @ (q * e) + cfg.temperature * plan[t] @ (eps / std**2)
             centres = x[:3] + centres_body @ ref.rotation(x[3:7]).T  # the body's spheres
             if np.any(clearance(ctl.obstacles, centres) <= radii):
                 total = np.inf
                 break
         if np.isfinite(total):
-            e = err(x)
+            e = err(x, cfg.horizon - 1)
             total += e @ (qt * e)
         out.append(total)
     return np.array(out)

@@ -46,9 +46,11 @@ from .. import checks
 from ..devices import resolve_device
 from ..kernels import costs as kcosts
 from ..kernels import dynamics, estimate, reduce, rollout, rollout_lanes
+from ..kernels import reference as kref
 from ..model import integrator_id, pack_vehicle
 from ..obstacles import check_obstacles, clearance
 from ..obstacles import pack as pack_obstacles
+from ..reference import Path, Trajectory
 from ..state import rotation_matrix
 from ..vehicles import Vehicle
 from .estimator import observer
@@ -119,6 +121,9 @@ class MPPIConfig:
             ``COLLISION_MARGIN_FRACTION`` (0.12) x the vehicle's hull length (RexROV2: 0.31 m).
         max_obstacles: capacity of the obstacle buffer (>= 1); :meth:`MPPIController.set_obstacles`
             takes up to this many without a new allocation or graph capture.
+        max_reference_points: capacity (2 ... 65536) of the buffer of a path's or trajectory's
+            polyline (with the points of its rounded corners: :attr:`warp_mppi.reference.Path.polyline`);
+            :meth:`MPPIController.set_path` and :meth:`~MPPIController.set_trajectory` take up to this many.
         seed: RNG seed (0 ... 2^31 - 1).
         device: Warp device, "cpu" or "cuda[:N]".
         store_rollouts: keep the K x (T+1) sampled positions for inspection and recording.
@@ -153,6 +158,7 @@ class MPPIConfig:
     vehicle_radius: float = 0.0
     collision_margin: float | None = None
     max_obstacles: int = 32
+    max_reference_points: int = 512
     seed: int = 0
     device: str = "cpu"
     store_rollouts: bool = False
@@ -166,6 +172,7 @@ class MPPIConfig:
         set_("horizon", checks.integer("horizon", self.horizon, 1, MAX_HORIZON))
         set_("seed", checks.integer("seed", self.seed, 0, 2**31 - 1))
         set_("max_obstacles", checks.integer("max_obstacles", self.max_obstacles, 1, 4096))
+        set_("max_reference_points", checks.integer("max_reference_points", self.max_reference_points, 2, 1 << 16))
         if self.threads is not None:
             set_("threads", checks.integer("threads", self.threads, 1, 256))
         set_("dt", checks.number("dt (s)", self.dt, low=0.0, high=10.0, strict=True))
@@ -336,7 +343,8 @@ def bytes_per_env(config: MPPIConfig) -> int:
     K, T = config.samples, config.horizon
     per_sample = T * 24 + 12 + (12 * (T + 1) if config.store_rollouts else 0)
     rows = 24 * (3 * T + 2) + 52 * (T + 4) + 4 * reduce.OUT_SIZE * 2 + _STRUCT_BYTES
-    return K * per_sample + rows + _OBSTACLE_BYTES * config.max_obstacles
+    reference = 52 * T + 20 * config.max_reference_points + 24  # the per-step reference and the polyline
+    return K * per_sample + rows + reference + _OBSTACLE_BYTES * config.max_obstacles
 
 
 class _Rows:
@@ -382,6 +390,11 @@ def _env_rows(name: str, value, n: int, width: int | None, *, low: float | None,
         bad = int(np.argwhere(a <= low if strict else a < low)[0][0])
         raise ValueError(f"{name}[{bad}] must be {'>' if strict else '>='} {low:g}, got {a[bad].tolist()}")
     return a
+
+
+def _write_at(array: wp.array, index: int, value, dtype) -> None:
+    """array[index] <- value, from the host, on any device."""
+    wp.copy(array, wp.array([value], dtype=dtype, device="cpu"), dest_offset=index, count=1)
 
 
 def _run_all(launches: Sequence[wp.Launch]):
@@ -495,6 +508,15 @@ class _MPPIBase:
             self._predict_x0 = _Rows(E, dynamics.vec13, 13, dev)
             self._predicted = wp.zeros((E, T + 1), dtype=dynamics.vec13)
             self._goal = _Rows(E, dynamics.vec13, 13, dev)
+            self._reference = wp.zeros((E, T), dtype=dynamics.vec13)  # the desired state after each step
+            self._track = kref.ReferenceTrack()
+            tr, P = self._track, cfg.max_reference_points
+            tr.kind, tr.goal, tr.count = wp.zeros(E, dtype=int), self._goal.array, wp.zeros(E, dtype=int)
+            tr.points, tr.station, tr.yaw = (wp.zeros((E, P), dtype=wp.vec3), wp.zeros((E, P), dtype=float),
+                                             wp.zeros((E, P), dtype=float))  # fmt: skip
+            tr.speed, tr.window, tr.progress = (wp.zeros(E, dtype=float) for _ in range(3))
+            tr.segment = wp.zeros(E, dtype=int)
+            tr.dt = cfg.dt
             self._plan = wp.zeros((E, T), dtype=wp.spatial_vector)
             self._smoothed = None if dev.is_cuda else wp.zeros((E, T + 1), dtype=wp.spatial_vector)  # CPU smoothing
             self._seed = wp.zeros(E, dtype=int)
@@ -542,6 +564,7 @@ class _MPPIBase:
             else None
         )
         self._goal_states = np.zeros((E, 13))
+        self._references: list = [None] * E  # a Path or Trajectory per environment, None for a goal
         self._obstacle_items: list[tuple] = [()] * E
         self._goal_in_obstacle = np.zeros(E, dtype=bool)
         self._warned = np.zeros(E, dtype=bool)
@@ -551,6 +574,13 @@ class _MPPIBase:
             self._write_obstacles(e, obstacles[e])
         if current is not None:
             self._current.write(everyone, current)
+        args = self._rollout_args = rollout.RolloutInputs()
+        args.model, args.weights, args.sampling, args.x0 = self._model, self._weights, self._sampling, self._x0
+        args.reference, args.plan, args.seed, args.current = self._reference, self._plan, self._seed, self._current.array
+        args.disturbance, args.obstacles, args.obstacle_count = self._disturbance.array, self._obstacles, self._obstacle_count
+        args.body, args.store_positions = self._body, int(cfg.store_rollouts)
+        args.costs, args.noise, args.collided = self._costs, self._noise, self._collided
+        args.escape, args.positions = self._escape, self._positions
         self._recorded = None  # the CPU launches, recorded by the first command
         # Load (compile) every kernel once with a complete command, then start from a clean state;
         # on CUDA the same launches are then captured as one graph that command() replays.
@@ -571,13 +601,43 @@ class _MPPIBase:
         g = checks.goal(goal)
         self._goal.write([env], g[None])
         self._goal_states[env] = g
+        self._references[env] = None
+        _write_at(self._track.kind, env, kref.GOAL, int)
         if check:
             self._check_goal_clear(env)
+
+    def _write_reference(self, env: int, ref: Path | Trajectory) -> None:
+        """Follow ``ref`` from the next command: its polyline into row ``env`` of the track buffers,
+        the progress (or clock) restarted; the goal becomes its end point at rest."""
+        pts, station, yaws = ref.polyline, ref.station, ref.yaws if isinstance(ref, Path) else ref.yaws_rad
+        P = self.config.max_reference_points
+        if len(pts) > P:
+            raise ValueError(f"the {type(ref).__name__.lower()} has {len(pts)} polyline points (with rounded corners); "
+                             f"MPPIConfig.max_reference_points = {P} holds at most {P}")  # fmt: skip
+        tr = self._track
+        pad = lambda a, width: np.concatenate([a, np.repeat(a[-1:], P - len(a), axis=0)]).astype(np.float32)  # noqa: E731
+        wp.copy(tr.points[env], wp.array(pad(pts, 3), dtype=wp.vec3, device="cpu"))
+        wp.copy(tr.station[env], wp.array(pad(station, 1), dtype=float, device="cpu"))
+        wp.copy(tr.yaw[env], wp.array(pad(yaws, 1), dtype=float, device="cpu"))
+        is_path = isinstance(ref, Path)
+        _write_at(tr.count, env, len(pts), int)
+        _write_at(tr.speed, env, ref.speed if is_path else 0.0, float)
+        _write_at(tr.window, env, ref.window(self.vehicle.hull.size[0]) if is_path else 0.0, float)
+        _write_at(tr.progress, env, 0.0, float)
+        _write_at(tr.segment, env, 0, int)
+        end_yaw = float(yaws[-1])
+        g = np.zeros(13)
+        g[:3], g[5], g[6] = pts[-1], np.sin(0.5 * end_yaw), np.cos(0.5 * end_yaw)
+        self._goal.write([env], g[None])
+        self._goal_states[env] = g
+        self._references[env] = ref
+        _write_at(tr.kind, env, kref.PATH if is_path else kref.TRAJECTORY, int)
+        self._check_goal_clear(env)
 
     def _write_obstacles(self, env: int, obstacles) -> None:
         items = check_obstacles(obstacles)
         wp.copy(self._obstacles[env], pack_obstacles(items, self.config.max_obstacles))
-        wp.copy(self._obstacle_count, wp.array([len(items)], dtype=int, device="cpu"), dest_offset=env, count=1)
+        _write_at(self._obstacle_count, env, len(items), int)
         self._obstacle_items[env] = items
         self._check_goal_clear(env)
 
@@ -603,6 +663,8 @@ class _MPPIBase:
             self._out.zero_()
             self._previous_valid.zero_()
             self._seed.assign(self._seeds.astype(np.int32))
+            self._track.progress.zero_()
+            self._track.segment.zero_()
             self._has_out = False
         else:
             for e in rows:
@@ -610,6 +672,8 @@ class _MPPIBase:
                 self._out[e].zero_()
                 self._previous_valid[e : e + 1].zero_()
                 self._seed[e : e + 1].assign(self._seeds[e : e + 1].astype(np.int32))
+                self._track.progress[e : e + 1].zero_()
+                self._track.segment[e : e + 1].zero_()
         if self.config.estimate_disturbance:
             self._disturbance.write(rows, np.zeros((len(rows), 6)))
         self._last_out[rows] = 0.0
@@ -620,20 +684,13 @@ class _MPPIBase:
     def _launch_rollout(self, offset: int, count: int, record: bool = False, has_current: int = 0) -> wp.Launch | None:
         """Rollouts of samples offset ... offset + count - 1 of the E K; with the lanes driver of groups
         offset ... offset + count - 1 of the environments whose current_flag is ``has_current``."""
-        cfg = self.config
-        inputs = [
-            self._model, self._weights, self._sampling, self._x0, self._goal.array, self._plan, self._seed,
-            self._current.array, self._disturbance.array, self._obstacles, self._obstacle_count, self._body,
-            int(cfg.store_rollouts), offset,
-        ]  # fmt: skip
-        outputs = [self._costs, self._noise, self._collided, self._escape, self._positions]
+        inputs = [self._rollout_args, offset]
         if self._lanes:
-            return wp.launch(self._lanes_kernels[has_current], dim=count, inputs=inputs, outputs=outputs, device=self.device, record_cmd=record)
+            return wp.launch(self._lanes_kernels[has_current], dim=count, inputs=inputs, device=self.device, record_cmd=record)
         return wp.launch(
             rollout.rollout_kernel,
             dim=count,
             inputs=inputs,
-            outputs=outputs,
             device=self.device,
             record_cmd=record,
             **({"block_dim": self._rollout_block} if self.device.is_cuda else {}),
@@ -644,6 +701,10 @@ class _MPPIBase:
                          inputs=[self._model, self._observer, self._x0, self._current.array, self._out],
                          outputs=[self._previous, self._previous_valid, self._disturbance.array, self._hold],
                          device=self.device, record_cmd=record)  # fmt: skip
+
+    def _launch_reference(self, record: bool = False) -> wp.Launch | None:
+        return wp.launch(kref.reference_kernel, dim=self.n_envs, inputs=[self._track, self._x0],
+                         outputs=[self._reference], device=self.device, record_cmd=record)  # fmt: skip
 
     def _launch_reduction(self, record: bool = False) -> list:
         """Weights, plan update, smoothing, shift and command (launched, or recorded and returned)."""
@@ -678,6 +739,7 @@ class _MPPIBase:
         if self.device.is_cuda:
             wp.copy(self._x0, self._host_x0)
             self._launch_observe()
+            self._launch_reference()
             for offset, count in self._slices:
                 self._launch_rollout(offset, count)
             with _LOCK:  # the reduce kernels use tiles: one CPU launch at a time (see _LOCK)
@@ -690,14 +752,16 @@ class _MPPIBase:
             rollouts = {(f,): [r.launch for r in launches] for f, launches in enumerate(per_flag)}
             if self._lanes:  # a batch with zero and non-zero currents: both kernels per slice
                 rollouts[(0, 1)] = [_run_all(pair) for pair in zip(*per_flag)]
-            self._recorded = (self._launch_observe(record=True), rollouts, self._launch_reduction(record=True))
-        observe, rollouts, reduction = self._recorded
+            self._recorded = (self._launch_observe(record=True), self._launch_reference(record=True), rollouts,
+                              self._launch_reduction(record=True))  # fmt: skip
+        observe, reference, rollouts, reduction = self._recorded
         flags = (0,)  # the scalar kernel: one launch per slice whatever the currents
         if self._lanes:  # the lanes kernel of each current_flag of the environments (on the host: the array's memory)
             has = self._current.view.any(axis=1)
             flags = (0, 1) if has.any() and not has.all() else (int(has[0]),)
         slices = rollouts[flags]
         observe.launch()
+        reference.launch()
         if self._pool is None or not concurrent:
             for run in slices:
                 run()
@@ -784,7 +848,38 @@ class _EnvAccess:
 
     @property
     def goal(self) -> np.ndarray:
+        """(13,) the goal state; with a path or trajectory its end point at rest (its end yaw)."""
         return self._engine._goal_states[self._index].copy()
+
+    def set_path(self, path: Path) -> None:
+        """Follow ``path`` (a :class:`~warp_mppi.reference.Path`) from its start, from the next command
+        (the progress restarts at 0; the plan is kept); :meth:`set_goal` goes back to a goal."""
+        if not isinstance(path, Path):
+            raise TypeError(f"path must be a warp_mppi.reference.Path, got {type(path).__name__}")
+        self._engine._write_reference(self._index, path)
+
+    def set_trajectory(self, trajectory: Trajectory) -> None:
+        """Track ``trajectory`` (a :class:`~warp_mppi.reference.Trajectory`); its clock starts at 0 at the
+        next command and advances by ``config.dt`` per command."""
+        if not isinstance(trajectory, Trajectory):
+            raise TypeError(f"trajectory must be a warp_mppi.reference.Trajectory, got {type(trajectory).__name__}")
+        self._engine._write_reference(self._index, trajectory)
+
+    @property
+    def reference(self) -> Path | Trajectory | None:
+        """The path or trajectory followed, or None (a goal)."""
+        return self._engine._references[self._index]
+
+    @property
+    def reference_progress(self) -> float:
+        """With a path: the arc length (m) the vehicle has reached at the last command; with a
+        trajectory: the time (s) of the next command's state; 0 for a goal."""
+        return float(self._engine._track.progress.numpy()[self._index])
+
+    @property
+    def reference_states(self) -> np.ndarray:
+        """(T, 13) the desired state after each horizon step of the last command."""
+        return self._engine._reference.numpy()[self._index].astype(np.float64)
 
     @property
     def goal_in_obstacle(self) -> bool:
@@ -1089,8 +1184,45 @@ class MPPIBatch(_MPPIBase):
 
     @property
     def goals(self) -> np.ndarray:
-        """(E, 13) desired states."""
+        """(E, 13) desired states (with a path or trajectory its end point at rest)."""
         return self._goal_states.copy()
+
+    def set_path(self, paths, envs=None) -> None:
+        """Environments ``envs`` (None: all) follow ``paths``: one :class:`~warp_mppi.reference.Path`
+        for all of them or one per environment (see :meth:`MPPIController.set_path`)."""
+        self._set_references("paths", paths, envs, Path)
+
+    def set_trajectory(self, trajectories, envs=None) -> None:
+        """Environments ``envs`` (None: all) track ``trajectories``: one
+        :class:`~warp_mppi.reference.Trajectory` or one per environment (see
+        :meth:`MPPIController.set_trajectory`)."""
+        self._set_references("trajectories", trajectories, envs, Trajectory)
+
+    def _set_references(self, name: str, refs, envs, kind: type) -> None:
+        rows = self._envs(envs)
+        items = [refs] * len(rows) if isinstance(refs, kind) else list(refs) if isinstance(refs, (list, tuple)) else None
+        if items is None or len(items) != len(rows):
+            raise ValueError(f"{name} must be one {kind.__name__} or a sequence of {len(rows)}, one per environment")
+        for i, r in enumerate(items):
+            if not isinstance(r, kind):
+                raise TypeError(f"{name}[{i}] must be a warp_mppi.reference.{kind.__name__}, got {type(r).__name__}")
+        for e, r in zip(rows, items):
+            self._write_reference(e, r)
+
+    @property
+    def references(self) -> list:
+        """The path or trajectory each environment follows (None: a goal)."""
+        return list(self._references)
+
+    @property
+    def reference_progress(self) -> np.ndarray:
+        """(E,) path progress (m) or trajectory clock (s) of each environment (see :attr:`MPPIController.reference_progress`)."""
+        return self._track.progress.numpy().astype(np.float64)
+
+    @property
+    def reference_states(self) -> np.ndarray:
+        """(E, T, 13) the desired state after each horizon step of the last command."""
+        return self._reference.numpy().astype(np.float64)
 
     @property
     def goal_in_obstacle(self) -> np.ndarray:
