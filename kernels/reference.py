@@ -34,6 +34,8 @@ class ReferenceTrack:
     window: wp.array(dtype=float)  # PATH: arc length (m) ahead of the progress searched for the vehicle
     progress: wp.array(dtype=float)  # PATH: arc length (m) the vehicle has reached; TRAJECTORY: clock (s)
     segment: wp.array(dtype=int)  # PATH/TRAJECTORY: the segment of ``progress``
+    anchor: wp.array(dtype=float)  # PATH: arc length (m) the reference starts from; < 0: not yet set
+    anchor_segment: wp.array(dtype=int)  # PATH: the segment of ``anchor``
     dt: float  # s, the prediction step
 
 
@@ -128,8 +130,11 @@ def reference_kernel(track: ReferenceTrack, x0: wp.array(dtype=vec13), reference
     step t of the command from x0[e].
 
     GOAL: the goal at every step. PATH: the progress s (arc length) advances to the point of the path
-    nearest to the measured position among the next ``window`` metres (never back), and step t
-    asks for the point at s + speed (t + 1) dt (the end point, at rest, past it). TRAJECTORY: the
+    nearest to the measured position among the next ``window`` metres (never back); the anchor a
+    follows it at most at the path's speed, a = min(a + speed dt, s) (a = s at the first command),
+    and step t asks for the point at a + speed (t + 1) dt (the end point, at rest, past it): a vehicle
+    that falls behind is asked for the speed from where it is, one that runs ahead is held back to
+    the speed. TRAJECTORY: the
     clock c is the time of x0 (0 at the first command, + dt per command); step t asks for the
     trajectory at c + (t + 1) dt (its ends held at rest outside its times).
     """
@@ -152,10 +157,20 @@ def reference_kernel(track: ReferenceTrack, x0: wp.array(dtype=vec13), reference
     if kind == PATH:
         x = x0[e]
         now = closest_progress(pts, st, n, seg, now, track.window[e], wp.vec3(x[0], x[1], x[2]), track.segment, e)
-        seg = track.segment[e]
         track.progress[e] = now
         rate = track.speed[e]
         step = track.dt * rate
+        a = track.anchor[e]
+        seg = track.anchor_segment[e]
+        if a < 0.0:
+            a = now
+            seg = track.segment[e]
+        else:
+            a = wp.min(a + step, now)
+        seg = locate(st, n, seg, a)
+        track.anchor[e] = a
+        track.anchor_segment[e] = seg
+        now = a
     for t in range(horizon):
         at = now + float(t + 1) * step
         seg = locate(st, n, seg, at)

@@ -40,7 +40,13 @@ def test_path_reference_advances_from_the_vehicle_progress():
     x[:3] = [1.0, 0.0, -50.0]
     ctl.command(x)
     assert ctl.reference_progress == pytest.approx(3.0, abs=1e-5)
-    # near the corner: the reference turns at it, to the yaw of the second leg, then climbs it in y
+    # ahead of the path's pace (3 m in one command): the reference starts one step's travel on, not at the vehicle
+    x[:3] = [6.0, 0.0, -50.0]
+    ctl.command(x)
+    assert ctl.reference_progress == pytest.approx(6.0, abs=1e-5)
+    np.testing.assert_allclose(ctl.reference_states[0, :3], [3.0 + 2 * speed * dt, 0.0, -50.0], atol=1e-5)
+    # a first command near the corner: the reference turns at it, to the yaw of the second leg, then climbs it in y
+    ctl.reset()
     x[:3] = [9.8, 0.1, -50.0]
     ctl.command(x)
     s0 = 9.8
@@ -53,15 +59,16 @@ def test_path_reference_advances_from_the_vehicle_progress():
 
 
 def test_path_end_is_held_at_rest_and_is_the_goal():
+    short = [[0.0, 0.0, -50.0], [2.0, 0.0, -50.0], [2.0, 1.0, -50.0]]  # all within the tracker's window
     ctl = controller()
-    ctl.set_path(Path(L_PATH, speed=0.5, heading=30.0))
-    assert ctl.goal[:3].tolist() == L_PATH[-1]
+    ctl.set_path(Path(short, speed=0.5, heading=30.0))
+    assert ctl.goal[:3].tolist() == short[-1]
     x = START.copy()
-    for p in ([5.0, 0.0, -50.0], [10.0, 2.0, -50.0], [10.0, 5.9, -50.0]):  # within the window each time
-        x[:3] = p
-        ctl.command(x)
+    x[:3] = [2.0, 0.9, -50.0]
+    ctl.command(x)
+    assert ctl.reference_progress == pytest.approx(2.9, abs=1e-5)
     last = ctl.reference_states[-1]
-    np.testing.assert_allclose(last, desired(L_PATH[-1], math.radians(30.0), [0, 0, 0]), atol=1e-5)
+    np.testing.assert_allclose(last, desired(short[-1], math.radians(30.0), [0, 0, 0]), atol=1e-5)
 
 
 def test_the_window_keeps_the_progress_on_its_line():

@@ -515,7 +515,8 @@ class _MPPIBase:
             tr.points, tr.station, tr.yaw = (wp.zeros((E, P), dtype=wp.vec3), wp.zeros((E, P), dtype=float),
                                              wp.zeros((E, P), dtype=float))  # fmt: skip
             tr.speed, tr.window, tr.progress = (wp.zeros(E, dtype=float) for _ in range(3))
-            tr.segment = wp.zeros(E, dtype=int)
+            tr.segment, tr.anchor_segment = wp.zeros(E, dtype=int), wp.zeros(E, dtype=int)
+            tr.anchor = wp.full(E, -1.0, dtype=float)
             tr.dt = cfg.dt
             self._plan = wp.zeros((E, T), dtype=wp.spatial_vector)
             self._smoothed = None if dev.is_cuda else wp.zeros((E, T + 1), dtype=wp.spatial_vector)  # CPU smoothing
@@ -625,6 +626,7 @@ class _MPPIBase:
         _write_at(tr.window, env, ref.window(self.vehicle.hull.size[0]) if is_path else 0.0, float)
         _write_at(tr.progress, env, 0.0, float)
         _write_at(tr.segment, env, 0, int)
+        _write_at(tr.anchor, env, -1.0, float)
         end_yaw = float(yaws[-1])
         g = np.zeros(13)
         g[:3], g[5], g[6] = pts[-1], np.sin(0.5 * end_yaw), np.cos(0.5 * end_yaw)
@@ -665,6 +667,7 @@ class _MPPIBase:
             self._seed.assign(self._seeds.astype(np.int32))
             self._track.progress.zero_()
             self._track.segment.zero_()
+            self._track.anchor.fill_(-1.0)
             self._has_out = False
         else:
             for e in rows:
@@ -674,6 +677,7 @@ class _MPPIBase:
                 self._seed[e : e + 1].assign(self._seeds[e : e + 1].astype(np.int32))
                 self._track.progress[e : e + 1].zero_()
                 self._track.segment[e : e + 1].zero_()
+                self._track.anchor[e : e + 1].fill_(-1.0)
         if self.config.estimate_disturbance:
             self._disturbance.write(rows, np.zeros((len(rows), 6)))
         self._last_out[rows] = 0.0

@@ -1,11 +1,15 @@
-"""Metrics of a closed-loop run: response, overshoot, steady and final errors, energy, clearance."""
+"""Metrics of a closed-loop run: response, overshoot, steady and final errors, energy, clearance, and
+the path and trajectory metrics (cross-track and reference errors, completion)."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from .. import files
+from ..reference import Path, Trajectory
 from ..state import AXES
+
+ACQUISITION = 0.05  # fraction of a path's length not counted in the cross-track metrics (acquiring the first line)
 
 
 def _first_peak(past: np.ndarray) -> float:
@@ -94,11 +98,70 @@ def summary_line(result) -> str:
     num = lambda v, spec, unit: "-" if v is None else f"{v:{spec}}{unit}"  # noqa: E731
     clear = lambda v: num(v, ".2f", " m")  # noqa: E731
     p50 = m["compute_ms"]["p50"]
+    mission = ""
+    if m.get("cross_track_rms_error") is not None:
+        done = "not completed" if m["time_to_complete"] is None else f"completed in {m['time_to_complete']:.1f} s"
+        mission = (f"cross-track rms {m['cross_track_rms_error']:.3f} m / max {m['cross_track_max_error']:.3f} m, "
+                   f"speed {num(m['along_track_speed_mean'], '.3f', ' m/s')}, {done}, ")  # fmt: skip
+    if m.get("reference_rms_error") is not None:
+        mission += f"reference rms {m['reference_rms_error']:.3f} m, "
     return (
-        f"{result.scenario} [{result.vehicle}, {result.buoyancy}] {result.controller}: final error "
+        f"{result.scenario} [{result.vehicle}, {result.buoyancy}] {result.controller}: {mission}final error "
         f"{num(m['final_error'], '.3f', ' m')}, response ({rts}), overshoot {num(ov, '.3f', ' m')}, steady z "
         f"{num(m['steady_error']['z'], '.3f', ' m')}, "
         f"energy {num(m['energy'], '.0f', ' N s')}, clearance hull {clear(m['min_hull_clearance'])} / point "
         f"{clear(m['min_clearance'])}, collisions {m['collisions']}, compute p50 "
         f"{'-' if p50 is None else f'{p50:.2f} ms'}"
     )
+
+
+def reference_metrics(scenario, hull_length: float, t: np.ndarray, states: np.ndarray) -> dict:
+    """Metrics of the scenario's path or trajectory (all None without one) and the position RMS error.
+
+    ``cross_track_rms_error`` and ``cross_track_max_error`` (m): distance from the reference point to
+    the path followed (with its rounded corners; for a trajectory, its polyline) at the progress of
+    the controllers' tracker (:meth:`~warp_mppi.reference.Path.track`), over the states past the
+    first 5 % of the path's length. ``along_track_speed_mean`` (m/s): progress over time from there to
+    completion (or the end of the run). ``completed``: the progress reached the end (within the
+    scenario's ``switch_distance``) while the position was within ``switch_distance`` of the end point,
+    so every segment was traversed in order (the tracker never skips ahead); ``time_to_complete``
+    (s, None if not). ``reference_rms_error`` (m, trajectories): position against the timed reference.
+    ``position_rms_error`` (m): position against the final goal, every run.
+    """
+    goal = scenario.waypoints[-1][:3]
+    out = {"position_rms_error": float(np.sqrt(np.mean(np.sum((states[:, :3] - goal) ** 2, axis=1))))}
+    ref = scenario.reference
+    keys = ("cross_track_rms_error", "cross_track_max_error", "along_track_speed_mean", "completed",
+            "time_to_complete", "reference_rms_error")  # fmt: skip
+    out.update(dict.fromkeys(keys))
+    if ref is None:
+        return out
+    path = ref if isinstance(ref, Path) else _trajectory_path(ref)
+    progress, cross = path.track(states[:, :3], path.window(hull_length))
+    counted = progress >= ACQUISITION * path.length
+    end_reached = (progress >= path.length - scenario.switch_distance) & (
+        np.linalg.norm(states[:, :3] - path.polyline[-1], axis=1) < scenario.switch_distance
+    )
+    if isinstance(ref, Trajectory):
+        end_reached &= t >= ref.duration
+        out["reference_rms_error"] = float(np.sqrt(np.mean(np.sum((states[:, :3] - ref.position_at(t)) ** 2, axis=1))))
+    done = np.flatnonzero(end_reached)
+    out["completed"] = bool(len(done))
+    out["time_to_complete"] = float(t[done[0]]) if len(done) else None
+    if counted.any():
+        first = int(np.argmax(counted))
+        last = int(done[0]) if len(done) else len(t) - 1
+        out["cross_track_rms_error"] = float(np.sqrt(np.mean(cross[counted] ** 2)))
+        out["cross_track_max_error"] = float(np.max(cross[counted]))
+        if last > first:
+            out["along_track_speed_mean"] = float((progress[last] - progress[first]) / (t[last] - t[first]))
+    return files.strict(out)
+
+
+def _trajectory_path(traj: Trajectory) -> Path:
+    """The polyline of a trajectory as a path (points where it stands still dropped), for its cross-track error."""
+    keep = np.r_[True, np.linalg.norm(np.diff(traj.points, axis=0), axis=1) > 1e-6]
+    points = traj.points[keep]
+    if len(points) < 2:
+        points = np.array([traj.points[0], traj.points[0] + [1e-3, 0.0, 0.0]])
+    return Path(points, speed=max(traj.length / max(traj.duration, 1e-9), 1e-3))

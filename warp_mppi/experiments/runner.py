@@ -9,12 +9,14 @@ import numpy as np
 
 from .. import checks
 from ..control import PID, CascadePID, Controller, MPPIConfig, MPPIController, StepInfo
+from ..control.los import LineOfSight
 from ..control.pid import gains_for
 from ..obstacles import box_surface_points, clearance, hull_clearance
 from ..record import Recorder
+from ..reference import Path
 from ..sim import Simulator
 from ..state import axis_errors
-from .metrics import compute_metrics
+from .metrics import compute_metrics, reference_metrics
 from .results import Result
 from .scenario import Scenario, get_scenario
 
@@ -22,23 +24,47 @@ CONTROLLERS = ("mppi", "pid", "cascade")
 
 
 def make_controller(name: str, scenario: Scenario, *, config: MPPIConfig | None = None, gains: str = "paper"):
-    """The controller ``name`` ("mppi", "pid", "cascade") for ``scenario``, aimed at its first waypoint.
+    """The controller ``name`` ("mppi", "pid", "cascade") for ``scenario``, given its mission
+    (:func:`set_mission`: its first waypoint, its path or its trajectory).
 
     MPPI predicts with the vehicle's "controller" variant whatever the plant's buoyancy, and uses the
     scenario's task weights and period unless ``config`` is given. All take the vehicle's action limits;
-    the PIDs take the ``gains`` preset for the vehicle (:func:`~warp_mppi.control.pid.gains_for`).
+    the PIDs take the ``gains`` preset for the vehicle (:func:`~warp_mppi.control.pid.gains_for`) and,
+    on a path or trajectory, integral line-of-sight guidance in front
+    (:class:`~warp_mppi.control.los.LineOfSight`).
     """
     goal = scenario.waypoints[0]
     if name == "mppi":
         cfg = config or MPPIConfig(state_weights=scenario.state_weights, dt=scenario.control_period)
-        return MPPIController(cfg, scenario.controller_vehicle(), goal, scenario.obstacles)
-    plant = scenario.plant_vehicle()
-    if name == "pid":
-        return PID(goal, plant.action_limits, gains=gains_for(plant, gains), dt=scenario.control_period)
-    if name == "cascade":
-        cascade = gains_for(plant, gains, cascade=True)
-        return CascadePID(goal, plant.action_limits, gains=cascade, dt=scenario.control_period)
-    raise ValueError(f"controller must be one of {', '.join(CONTROLLERS)}; got {name!r}")
+        ctl = MPPIController(cfg, scenario.controller_vehicle(), goal, scenario.obstacles)
+    else:
+        plant = scenario.plant_vehicle()
+        if name == "pid":
+            ctl = PID(goal, plant.action_limits, gains=gains_for(plant, gains), dt=scenario.control_period)
+        elif name == "cascade":
+            cascade = gains_for(plant, gains, cascade=True)
+            ctl = CascadePID(goal, plant.action_limits, gains=cascade, dt=scenario.control_period)
+        else:
+            raise ValueError(f"controller must be one of {', '.join(CONTROLLERS)}; got {name!r}")
+        if scenario.reference is not None:
+            ctl = LineOfSight(ctl, hull_length=float(plant.hull.size[0]), dt=scenario.control_period)
+    set_mission(ctl, scenario)
+    return ctl
+
+
+def set_mission(controller, scenario: Scenario) -> None:
+    """Give ``controller`` the scenario's first waypoint, its path (``set_path``) or its trajectory
+    (``set_trajectory``); TypeError if the controller cannot follow that kind of reference."""
+    ref = scenario.reference
+    if ref is None:
+        controller.set_goal(scenario.waypoints[0])
+        return
+    method = "set_path" if isinstance(ref, Path) else "set_trajectory"
+    if not callable(getattr(controller, method, None)):
+        raise TypeError(f"scenario {scenario.name!r} has a {type(ref).__name__.lower()}, and "
+                        f"{type(controller).__name__} has no {method}(); wrap a pose controller in "
+                        "warp_mppi.control.los.LineOfSight")  # fmt: skip
+    getattr(controller, method)(ref)
 
 
 def run(
@@ -80,7 +106,7 @@ def run(
         sim.set_thruster_health(scenario.thruster_health)
     sim.reset(scenario.start)
     controller.reset()
-    controller.set_goal(scenario.waypoints[0])
+    set_mission(controller, scenario)
     steps = int(round(scenario.duration / scenario.control_period))
     n = len(scenario.waypoints)
     states = np.empty((steps + 1, 13))
@@ -138,6 +164,7 @@ def make_result(scenario: Scenario, plant, controller_name: str, action_limits, 
     clear = clearance(scenario.obstacles, states[:, :3])
     hull = hull_clearance(scenario.obstacles, states, box_surface_points(plant.hull.size, plant.hull.center))
     metrics = compute_metrics(t, errors, thrusts, scenario.control_period, clear, compute_ms, hull_clearances=hull)
+    metrics.update(reference_metrics(scenario, float(plant.hull.size[0]), t, states))
     metrics["invalid_measurements"] = invalid
     metrics["infeasible_steps"] = infeasible
     metrics["commands_within_limits"] = bool(

@@ -12,6 +12,7 @@ import yaml
 from .. import checks, vehicles
 from ..obstacles import Cylinder, check_obstacles
 from ..obstacles import from_dict as obstacle_from_dict
+from ..reference import Path, Trajectory, path_from_dict, trajectory_from_dict
 from ..sim import MAX_PHYSICS_DT
 from ..state import make_state
 from ..vehicles import Vehicle
@@ -30,7 +31,11 @@ class Scenario:
     Attributes:
         name: label.
         waypoints: goal states (each 13,); the next is taken when the position is within
-            ``switch_distance`` (m) of the current one; the last is held.
+            ``switch_distance`` (m) of the current one; the last is held. With a ``path`` or a
+            ``trajectory`` leave it empty: it becomes their end point at rest.
+        path: a :class:`~warp_mppi.reference.Path` to follow, or None.
+        trajectory: a :class:`~warp_mppi.reference.Trajectory` to track, or None. A scenario has
+            exactly one of waypoints, path and trajectory.
         start: initial plant state (13,).
         vehicle: the vehicle, a built-in name (``warp-mppi list``) or a vehicle YAML file; the plant is its
             "plant" variant, MPPI's prediction model its "controller" variant.
@@ -52,7 +57,7 @@ class Scenario:
     """
 
     name: str
-    waypoints: tuple
+    waypoints: tuple = ()
     start: np.ndarray = dataclasses.field(default_factory=lambda: make_state(START))
     vehicle: str = "rexrov2"
     buoyancy: str = "neutral"
@@ -65,13 +70,28 @@ class Scenario:
     switch_distance: float = 0.5
     external_forces: tuple = ()
     thruster_health: tuple | None = None
+    path: Path | None = None
+    trajectory: Trajectory | None = None
     description: str = ""
 
     def __post_init__(self):
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
         wps = tuple(checks.state(w, name=f"waypoints[{i}]") for i, w in enumerate(self.waypoints))
+        reference = self.reference
+        if self.path is not None and not isinstance(self.path, Path):
+            raise TypeError(f"path must be a warp_mppi.reference.Path, got {type(self.path).__name__}")
+        if self.trajectory is not None and not isinstance(self.trajectory, Trajectory):
+            raise TypeError(f"trajectory must be a warp_mppi.reference.Trajectory, got {type(self.trajectory).__name__}")
+        if self.path is not None and self.trajectory is not None:
+            raise ValueError("a scenario holds exactly one of waypoints, path and trajectory; it has both path and trajectory")
+        if reference is not None:
+            end = reference_end(reference)
+            if wps and not (len(wps) == 1 and np.allclose(wps[0], end)):
+                raise ValueError("a scenario holds exactly one of waypoints, path and trajectory; leave waypoints "
+                                 "empty with a path or trajectory (they end at its end point)")  # fmt: skip
+            wps = (end,)
         if not wps:
-            raise ValueError("waypoints must hold at least one goal state")
+            raise ValueError("waypoints must hold at least one goal state (or give a path or trajectory)")
         set_("waypoints", wps)
         set_("start", checks.state(self.start, name="start"))
         plant = self.plant_vehicle()  # checks the vehicle and the buoyancy name
@@ -109,6 +129,11 @@ class Scenario:
                 raise ValueError(f"thruster_health must lie in [0, 1], got {h.tolist()}")
             set_("thruster_health", tuple(h))
 
+    @property
+    def reference(self) -> Path | Trajectory | None:
+        """The path or trajectory of the scenario, None for waypoints."""
+        return self.path if self.path is not None else self.trajectory
+
     def plant_vehicle(self) -> Vehicle:
         """The plant: the vehicle's "plant" variant with the scenario's buoyancy."""
         return vehicles.load(self.vehicle, variant="plant", buoyancy=self.buoyancy)
@@ -119,6 +144,12 @@ class Scenario:
 
     def replace(self, **changes) -> Scenario:
         return dataclasses.replace(self, **changes)
+
+
+def reference_end(reference: Path | Trajectory) -> np.ndarray:
+    """The end state of a path or trajectory: its last point at rest, at its last desired yaw."""
+    yaw = float((reference.yaws if isinstance(reference, Path) else reference.yaws_rad)[-1])
+    return make_state(reference.polyline[-1], (0.0, 0.0, np.sin(0.5 * yaw), np.cos(0.5 * yaw)))
 
 
 REFERENCE_LENGTH = 2.6  # m, the RexROV2's hull length: built-in scenarios are drawn for it
@@ -132,9 +163,10 @@ class _BuiltIn:
     lengths as it does for the RexROV2."""
 
     description: str
-    goal: tuple  # offset of the goal from the start (m, at scale 1)
+    goal: tuple | None  # offset of the goal from the start (m, at scale 1); None with a mission
     obstacles: tuple = ()  # (kind, offsets..., radius) at scale 1
     fields: tuple = ()  # other Scenario fields, (name, value)
+    mission: object = None  # f(at, scale) -> Scenario fields of a path or trajectory (and its duration, current)
 
     def build(self, name: str, vehicle: str) -> Scenario:
         scale = vehicles.load(vehicle).hull.size[0] / REFERENCE_LENGTH
@@ -142,15 +174,50 @@ class _BuiltIn:
         at = lambda offset: start + scale * np.asarray(offset, float)  # noqa: E731
         obstacles = tuple(Cylinder(at(p1), at(p2), scale * r) for p1, p2, r in self.obstacles)
         fields = dict(self.fields)
+        if self.mission is not None:
+            fields.update(self.mission(at, scale))
         if "external_forces" in fields:  # given as fractions of the vehicle's action limits
             limits = vehicles.load(vehicle).action_limits
             fields["external_forces"] = tuple((t, tuple(np.asarray(w) * limits)) for t, w in fields["external_forces"])
         description = self.description + ("" if scale == 1.0 else f" (distances x {scale:.3g} for {vehicle})")
         weights = np.array(TASK_WEIGHTS)
         weights[[0, 1, 2, 4, 5, 6]] /= scale**2
-        return Scenario(name=name, waypoints=(make_state(at(self.goal)),), vehicle=vehicle, obstacles=obstacles,
+        waypoints = () if self.goal is None else (make_state(at(self.goal)),)
+        return Scenario(name=name, waypoints=waypoints, vehicle=vehicle, obstacles=obstacles,
                         description=description, switch_distance=0.5 * scale, state_weights=tuple(weights),
                         **fields)  # fmt: skip
+
+
+def _survey(at, scale: float) -> dict:
+    """A lawnmower of 4 legs of 20 m along x, 4 m apart, at 0.5 m/s (corners rounded by 1 m), with an
+    unmodelled 0.2 m/s current across the legs; lengths x s, speed and current x sqrt(s)."""
+    corners = [(0, 0), (20, 0), (20, 4), (0, 4), (0, 8), (20, 8), (20, 12), (0, 12)]
+    path = Path([at((x, y, 0.0)) for x, y in corners], speed=0.5 * np.sqrt(scale), corner_radius=1.0 * scale)
+    return {"path": path, "current": (0.0, 0.2 * np.sqrt(scale), 0.0), "duration": _mission_time(path.duration)}
+
+
+def _helix(at, scale: float) -> dict:
+    """A timed spiral descent: radius 5 m, 2 m of depth per turn, two turns of 120 s each, from the
+    start (the circle's centre 5 m to its left); lengths x s, times x sqrt(s) (speeds x sqrt(s))."""
+    turn = 120.0 * np.sqrt(scale)
+    t = np.linspace(0.0, 2.0 * turn, 121)
+    phase = 2.0 * np.pi * t / turn
+    points = [at((5.0 * np.sin(f), 5.0 * (1.0 - np.cos(f)), -2.0 * f / (2.0 * np.pi))) for f in phase]
+    return {"trajectory": Trajectory(t, points), "duration": _mission_time(2.0 * turn)}
+
+
+def _station_keeping(at, scale: float) -> dict:
+    """Hold the start 120 s under a periodic push: 8 % of the surge and sway action limits, 8 s period,
+    as a sine sampled every 0.5 s (world frame)."""
+    times = np.arange(0.0, 120.0, 0.5)
+    push = 0.08 * np.sin(2.0 * np.pi * times / 8.0)
+    return {"duration": 120.0,
+            "external_forces": tuple((float(t), (float(f), float(f), 0.0, 0.0, 0.0, 0.0)) for t, f in zip(times, push))}  # fmt: skip
+
+
+def _mission_time(nominal: float) -> float:
+    """A run's duration for a mission of ``nominal`` seconds: 15 % and 20 s more, whole seconds."""
+    return float(np.ceil(1.15 * nominal + 20.0))
 
 
 _FIRST_CYLINDER = ((5.0, 1.0, -15.0), (5.0, 1.0, 5.0), 1.0)  # vertical, 20 m
@@ -179,13 +246,26 @@ SCENARIOS: dict[str, _BuiltIn] = {
         (0.0, 0.0, 0.0),
         fields=(("external_forces", ((20.0, (0.0, 0.2, 0.0, 0.0, 0.0, 0.0)),)),),
     ),
+    "survey": _BuiltIn(
+        "lawnmower survey: 4 legs of 20 m, 4 m apart, at 0.5 m/s, unmodelled 0.2 m/s current across the legs",
+        None,
+        mission=_survey,
+    ),
+    "helix": _BuiltIn("timed spiral descent: radius 5 m, 2 m down per turn, two turns of 120 s", None, mission=_helix),
+    "station-keeping": _BuiltIn(
+        "hold (0, 0, -50) 120 s under a periodic push of 8 % of the surge and sway limits (8 s period)",
+        (0.0, 0.0, 0.0),
+        mission=_station_keeping,
+    ),
 }
 
 
 _FILE_KEYS = {
     "name", "waypoints", "start", "vehicle", "buoyancy", "obstacles", "duration", "control_period", "physics_dt",
-    "current", "state_weights", "switch_distance", "thruster_health", "external_forces", "description",
+    "current", "state_weights", "switch_distance", "thruster_health", "external_forces", "description", "path",
+    "trajectory",
 }  # fmt: skip
+_MISSION_KEYS = ("waypoints", "path", "trajectory")  # a file holds exactly one
 
 
 _FILE_STRINGS = {"name", "vehicle", "buoyancy", "description"}  # every other value is a number or a list of them
@@ -207,6 +287,8 @@ def _check_file_values(data: dict, p: pathlib.Path) -> None:
         if seen > MAX_FILE_ENTRIES:
             raise ValueError(f"scenario file {p} has more than {MAX_FILE_ENTRIES} values")
         obstacle = where.startswith("obstacles[") and where.count("[") == 1
+        if isinstance(v, str) and where == "path.heading":
+            continue
         if isinstance(v, bool):
             raise ValueError(f"scenario file {p}: {where} must be a number, got {json.dumps(v)}")
         if v is None:
@@ -224,9 +306,12 @@ def _check_file_values(data: dict, p: pathlib.Path) -> None:
             todo += reversed([(f"{where}[{i}]", item, key) for i, item in enumerate(v)])
         elif isinstance(v, dict) and key == "obstacles" and where.count("[") == 1 and "." not in where:
             todo += reversed([(f"{where}.{k}", item, key) for k, item in v.items()])
+        elif isinstance(v, dict) and where in ("path", "trajectory"):
+            todo += reversed([(f"{where}.{k}", item, key) for k, item in v.items()])
         else:
             what = "an object" if isinstance(v, dict) else f"a {type(v).__name__}"
-            kind = "a list of obstacle objects" if where == "obstacles" else "a number or a list of numbers"
+            kind = ("a list of obstacle objects" if where == "obstacles" else "a mapping" if where in ("path", "trajectory")
+                    else "a number or a list of numbers")  # fmt: skip
             raise ValueError(f"scenario file {p}: {where} must be {kind}, not {what}")
 
 
@@ -242,7 +327,10 @@ def _file_goal(value, where: str) -> np.ndarray:
 def load_scenario(path) -> Scenario:
     """A :class:`Scenario` from a JSON or YAML file (``.json``, ``.yaml``, ``.yml``).
 
-    Keys: ``name``, ``waypoints`` (list of [x, y, z] or 13-vector states), and optionally ``start``
+    Keys: ``name``, exactly one of ``waypoints`` (list of [x, y, z] or 13-vector states), ``path``
+    (``{points: [[x, y, z], ...], speed: m/s, heading: along | yaw degrees, corner_radius: m}``) and
+    ``trajectory`` (``{times: [s, ...], points: [[x, y, z], ...], yaws: [degrees, ...]}``, yaws
+    optional), see :mod:`warp_mppi.reference`; and optionally ``start``
     ([x, y, z] or a state), ``vehicle`` (a built-in name or a vehicle file; a relative path is taken
     from the scenario file's folder), ``buoyancy``, ``obstacles`` (list of ``{"type": "cylinder", "p1", "p2",
     "radius"}`` or ``{"type": "sphere", "center", "radius"}``), ``duration``, ``control_period``,
@@ -276,13 +364,21 @@ def load_scenario(path) -> Scenario:
     if unknown:
         raise ValueError(f"scenario file {p}: unknown keys {sorted(unknown)}; allowed: {sorted(_FILE_KEYS)}")
     _check_file_values(data, p)
-    for key in ("name", "waypoints"):
-        if key not in data:
-            raise ValueError(f"scenario file {p}: missing key {key!r}")
-    if not isinstance(data["waypoints"], list):
-        raise ValueError(f"scenario file {p}: waypoints must be a list")
+    if "name" not in data:
+        raise ValueError(f"scenario file {p}: missing key 'name'")
+    missions = [k for k in _MISSION_KEYS if k in data]
+    if len(missions) != 1:
+        raise ValueError(f"scenario file {p} must hold exactly one of waypoints, path and trajectory; "
+                         f"it has {', '.join(missions) if missions else 'none'}")  # fmt: skip
     fields = dict(data)
-    fields["waypoints"] = tuple(_file_goal(w, f"scenario file {p}: waypoints[{i}]") for i, w in enumerate(data["waypoints"]))
+    if "waypoints" in data:
+        if not isinstance(data["waypoints"], list):
+            raise ValueError(f"scenario file {p}: waypoints must be a list")
+        fields["waypoints"] = tuple(_file_goal(w, f"scenario file {p}: waypoints[{i}]") for i, w in enumerate(data["waypoints"]))
+    if "path" in data:
+        fields["path"] = path_from_dict(data["path"], f"scenario file {p}: path")
+    if "trajectory" in data:
+        fields["trajectory"] = trajectory_from_dict(data["trajectory"], f"scenario file {p}: trajectory")
     if "start" in data:
         fields["start"] = _file_goal(data["start"], f"scenario file {p}: start")
     if not isinstance(data.get("obstacles", []), list):
