@@ -1,10 +1,12 @@
 """Robustness suite on the obstacle layout: constant 0.3 m/s current across the path, one failed
 thruster, Gaussian noise on the measured state, and a plant whose buoyancy differs from the MPPI model
 (negative or positive while the model is neutral). Success = final position error < 0.2 m with no
-hull collision; every condition runs over --seeds seeds for MPPI, PID and cascade PID.
+hull collision (on a path or trajectory also: completed); every condition runs over --seeds seeds for
+MPPI, PID and cascade PID. --layout runs the suite on another task (e.g. ``survey``).
 
     python scenarios/robustness.py [--seeds 20] [--conditions current thruster noise buoyancy]
-        [--controllers mppi pid cascade] [--device cpu] [--duration S] [--out DIR] [--batch N] [--ray ADDRESS]
+        [--controllers mppi pid cascade] [--layout obstacles] [--device cpu] [--duration S] [--out DIR]
+        [--batch N] [--ray ADDRESS]
 
 The runs go in batches (warp_mppi.experiments.run_batch: the MPPI runs in one batched controller, the
 PIDs beside them, the plants stepped together), --batch N runs at most N at a time (default: all that fit
@@ -16,7 +18,7 @@ import numpy as np
 
 from warp_mppi import vehicles
 from warp_mppi.experiments.study import add_batch_arguments, emit, main_guard, markdown_table, run_study, script_parser
-from warp_mppi.experiments import CONTROLLERS
+from warp_mppi.experiments import CONTROLLERS, get_scenario
 
 CONDITIONS = ("current", "thruster", "noise", "buoyancy")
 STATE_NOISE = (0.05,) * 3 + (0.005,) * 4 + (0.02,) * 6  # m, quaternion units, m/s and rad/s
@@ -42,10 +44,10 @@ def condition_case(condition: str, seed: int, thrusters: int) -> dict:
 def main(argv=None) -> int:
     p = script_parser(__doc__.splitlines()[0])
     add_batch_arguments(p)
-    p.add_argument("--seeds", type=int, default=20)
-    p.add_argument("--conditions", nargs="+", default=list(CONDITIONS), choices=CONDITIONS)
-    p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS)
-    p.add_argument("--layout", default="obstacles")
+    p.add_argument("--seeds", type=int, default=20, help="seeds per condition and controller (default 20)")
+    p.add_argument("--conditions", nargs="+", default=list(CONDITIONS), choices=CONDITIONS, help="conditions to run")
+    p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS, help="controllers to run")
+    p.add_argument("--layout", default="obstacles", help="the task: a built-in name or a scenario file (default obstacles)")
     args = p.parse_args(argv)
     thrusters = vehicles.load(args.vehicle or "rexrov2").thrusters.count
     cases = []
@@ -58,6 +60,7 @@ def main(argv=None) -> int:
                 cases.append(case)
     results = run_study(args, cases, stem=lambda c: f"robust_{c['label']}_{c['controller']}_seed{c['seed']}",
                         tables=[f"robustness_{args.layout}"])
+    mission = get_scenario(args.layout, **({"vehicle": args.vehicle} if args.vehicle else {})).reference is not None
     rows = []
     for cond in args.conditions:
         for ctl in args.controllers:
@@ -65,10 +68,15 @@ def main(argv=None) -> int:
             final = np.array([r.metrics["final_error"] for r in runs])
             coll = np.array([r.metrics["collisions"] for r in runs])
             ok = (final < 0.2) & (coll == 0)
-            rows.append([cond, ctl, f"{ok.sum()}/{len(runs)}", float(np.median(final)), float(final.max()),
-                         f"{int((coll > 0).sum())}/{len(runs)}"])  # fmt: skip
+            row = [cond, ctl, f"{ok.sum()}/{len(runs)}", float(np.median(final)), float(final.max()),
+                   f"{int((coll > 0).sum())}/{len(runs)}"]  # fmt: skip
+            if mission:
+                ok &= np.array([bool(r.metrics["completed"]) for r in runs])
+                row[2] = f"{ok.sum()}/{len(runs)}"
+                row.append(float(np.median([r.metrics["cross_track_rms_error"] for r in runs])))
+            rows.append(row)
     header = ["condition", "controller", "success", "median final error (m)", "worst final error (m)",
-              "runs with collisions"]  # fmt: skip
+              "runs with collisions"] + (["median cross-track rms (m)"] if mission else [])  # fmt: skip
     emit(args, f"robustness_{args.layout}", markdown_table(header, rows))
     return 0
 

@@ -3,7 +3,7 @@
     warp-mppi list
     warp-mppi run SCENARIO [--vehicle NAME|FILE] [--controller mppi|pid|cascade] [--buoyancy ...] [--device ...]
                   [--samples K] [--horizon T] [--duration S] [--seed N] [--record PATH]
-                  [--cpu-rollout lanes|scalar] [--json PATH] [--force]
+                  [--cpu-rollout lanes|scalar] [--path FILE] [--json PATH] [--force]
 
 Errors (unknown names, bad values, unwritable or clashing paths) print one line and exit with status
 2 before anything runs or is written; a failure while running (a full disk, a run-away plant) prints
@@ -19,7 +19,7 @@ from . import files, vehicles
 from .devices import quiet_warp
 from .control.mppi import CPU_ROLLOUTS
 from .experiments import SCENARIOS, get_scenario, run_case, summary_line
-from .experiments.scenario import SCENARIO_SUFFIXES
+from .experiments.scenario import SCENARIO_SUFFIXES, load_path, with_path
 from .experiments.study import (
     EXIT_USAGE,  # noqa: F401  (the exit status of usage errors, re-exported)
     Parser,
@@ -45,6 +45,10 @@ def _parser() -> Parser:
     add_common_arguments(r)
     r.add_argument("--cpu-rollout", default="lanes", choices=CPU_ROLLOUTS,
                    help="MPPI rollout driver on the CPU: lanes (default, SIMD) or scalar; same results")  # fmt: skip
+    r.add_argument("--path", metavar="FILE", default=None,
+                   help="follow this path instead of the scenario's mission: a .yaml/.json file holding a scenario "
+                        "file's path mapping (points, speed, heading, corner_radius); the run lasts the path's time "
+                        "+ 15 %% + 20 s unless --duration")  # fmt: skip
     r.add_argument("--json", metavar="PATH", default=None, help="write the metrics as JSON")
     return p
 
@@ -74,8 +78,12 @@ def _run(argv) -> int:
     changes = {k: v for k, v in (("vehicle", args.vehicle), ("buoyancy", args.buoyancy), ("duration", args.duration))
                if v is not None}  # fmt: skip
     scenario = get_scenario(args.scenario, **changes)
+    mission = {}
+    if args.path is not None:
+        scenario = with_path(scenario, load_path(args.path), duration=args.duration)
+        mission = {"waypoints": (), "path": scenario.path, "trajectory": None, "duration": scenario.duration}
     check_distinct({"--json": args.json, "--record": args.record},
-                   input_files(args.scenario, scenario.vehicle))  # fmt: skip
+                   {**input_files(args.scenario, scenario.vehicle), **({"path file": args.path} if args.path else {})})  # fmt: skip
     check_kernel_cache()
     json_path = claim_output(args.json, args.force, "metrics file") if args.json else None
     if args.record:
@@ -95,6 +103,7 @@ def _run(argv) -> int:
         rollouts=args.rollouts,
         force=args.force,
         config_changes={"cpu_rollout": args.cpu_rollout},
+        scenario_changes=mission,
         progress=_progress if sys.stderr.isatty() else None,
     )
     print(summary_line(result))

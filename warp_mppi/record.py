@@ -4,6 +4,8 @@ Entity layout (timelines ``step`` and ``sim_time``)::
 
     world/obstacles/{i}         Cylinders3D / Ellipsoids3D (static)
     world/goals                 Points3D of the waypoints (static)
+    world/reference_path        LineStrips3D of the path or trajectory followed (static; with one)
+    world/reference             Points3D of the step's reference point (with a path or trajectory)
     world/vehicle               Transform3D; world/vehicle/hull Boxes3D of the vehicle's hull (static)
     world/path                  LineStrips3D of the executed path
     world/plan                  LineStrips3D of the plan rolled out by the prediction model (sampling controllers)
@@ -16,6 +18,7 @@ Entity layout (timelines ``step`` and ``sim_time``)::
     plots/ess                   Scalars effective sample size (sampling controllers)
     plots/disturbance           Scalars estimated disturbance: world force X Y Z (N), body moment K M N (N m)
     plots/compute_ms            Scalars time per command (ms)
+    plots/cross_track           Scalars cross-track error (m) against the path (with a path or trajectory)
 
 The recorder uses only the controller interfaces of :mod:`warp_mppi.control.protocol`: any
 :class:`~warp_mppi.control.Controller` is recorded; a :class:`~warp_mppi.control.SamplingController`
@@ -142,12 +145,15 @@ class Recorder:
                     *(
                         rrb.TimeSeriesView(origin=f"plots/{p}", name=p)
                         for p in ("error/position", "error/angle", "wrench", "thrust", "cost", "ess", "disturbance")
+                        + (("cross_track",) if scenario.reference is not None else ())
                     )
                 ),
                 column_shares=[3, 2],
             ),
             collapse_panels=True,
         )
+        self._mission = _tracked_path(scenario)  # (path, window) of the cross-track plot, or None
+        self._progress = 0.0
         self._path = np.empty((1024, 3), dtype=np.float32)  # grows by doubling
         self._path_len = 0
         self._series: dict[str, tuple[list, list, list]] = {}  # entity -> steps, times, rows
@@ -171,6 +177,9 @@ class Recorder:
             rec.log(f"world/obstacles/{i}", ob.draw(rr), static=True)
         goals = np.array([w[:3] for w in self.scenario.waypoints])
         rec.log("world/goals", rr.Points3D(goals, radii=0.15, colors=[(60, 200, 90)]), static=True)
+        if self.scenario.reference is not None:
+            line = self.scenario.reference.polyline
+            rec.log("world/reference_path", rr.LineStrips3D([line], colors=[(60, 200, 90)], radii=0.03), static=True)
         hull = self.vehicle.hull
         rec.log(
             "world/vehicle/hull",
@@ -187,6 +196,7 @@ class Recorder:
             "ess": ["ESS"],
             "disturbance": ["X", "Y", "Z", "K", "M", "N"],
             "compute_ms": ["ms"],
+            "cross_track": ["cross-track error (m)"],
         }
         for entity, labels in names.items():
             rec.log(f"plots/{entity}", rr.SeriesLines(names=labels), static=True)
@@ -271,6 +281,14 @@ class Recorder:
         self._scalars("plots/wrench", k, sim_time, command)
         self._scalars("plots/thrust", k, sim_time, thrusts)
         self._scalars("plots/compute_ms", k, sim_time, [compute_ms])
+        if self._mission is not None:
+            path, window = self._mission
+            s, d = path.track(state[None, :3], window, self._progress)
+            self._progress = float(s[0])
+            self._scalars("plots/cross_track", k, sim_time, d)
+            point = _reference_point(controller)
+            if point is not None:
+                self.rec.log("world/reference", self.rr.Points3D([point], radii=0.08, colors=[(255, 90, 200)]))
         if k % SERIES_FLUSH_STEPS == 0:
             self._flush_series()
             self._flush()
@@ -342,6 +360,27 @@ class Recorder:
         else:
             self.abort()
         return False
+
+
+def _tracked_path(scenario):
+    """(path, tracker window) for the cross-track plot of a scenario with a path or trajectory, or None."""
+    from .reference import Path
+
+    ref = scenario.reference
+    if ref is None:
+        return None
+    path = ref if isinstance(ref, Path) else ref.as_path()
+    return path, path.window(float(scenario.plant_vehicle().hull.size[0]))
+
+
+def _reference_point(controller):
+    """The position the controller is asked to be at next: MPPI's first horizon reference, the
+    line-of-sight guidance's aim point, or None."""
+    states = getattr(controller, "reference_states", None)
+    if states is not None:
+        return np.asarray(states)[0, :3]
+    aim = getattr(controller, "aim", None)
+    return None if aim is None else np.asarray(aim)
 
 
 def has_footer(path) -> bool:

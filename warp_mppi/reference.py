@@ -283,6 +283,15 @@ class Trajectory:
         """Desired yaw (rad) at time ``t``."""
         return float(np.interp(t, self.times, self.yaws_rad))
 
+    def as_path(self) -> Path:
+        """Its polyline as a :class:`Path` at its mean speed (the points where it stands still dropped):
+        what its cross-track error is measured against."""
+        keep = np.r_[True, np.linalg.norm(np.diff(self.points, axis=0), axis=1) > 1e-6]
+        points = self.points[keep]
+        if len(points) < 2:
+            points = np.array([self.points[0], self.points[0] + [1e-3, 0.0, 0.0]])
+        return Path(points, speed=min(max(self.length / max(self.duration, 1e-9), 1e-3), 10.0))
+
     def as_dict(self) -> dict:
         d = {"times": self.times.tolist(), "points": self.points.tolist()}
         if self.yaws is not None:

@@ -30,7 +30,7 @@ from ..control.mppi import PER_ENV_FIELDS, bytes_per_env
 from ..devices import free_memory, resolve_device
 from ..sim import Simulator
 from .results import Result
-from .runner import CONTROLLERS, make_controller, make_result
+from .runner import CONTROLLERS, make_controller, make_result, set_mission
 from .scenario import Scenario
 
 MAX_BATCH = 4096  # environments per batch, whatever the memory
@@ -191,13 +191,15 @@ class _BatchRun:
         self.mppi = [i for i in range(E) if names[i] == "mppi"]
         self.pids = {i: make_controller(names[i], scenarios[i], gains=gains) for i in range(E) if names[i] != "mppi"}
         self.batch = None
+        self.slot = {i: j for j, i in enumerate(self.mppi)}  # environment -> row of the MPPI batch
         if self.mppi:
             first = scenarios[self.mppi[0]]
             self.batch = MPPIBatch.from_configs(
                 [configs[i] for i in self.mppi], first.controller_vehicle(),
                 np.array([scenarios[i].waypoints[0] for i in self.mppi]), [scenarios[i].obstacles for i in self.mppi],
             )  # fmt: skip
-        self.slot = {i: j for j, i in enumerate(self.mppi)}  # environment -> row of the MPPI batch
+            for i in self.mppi:
+                set_mission(self.batch.env(self.slot[i]), scenarios[i])
         # plants: one batched simulator per (vehicle, buoyancy, physics step)
         groups: dict[tuple, list[int]] = {}
         for i, sc in enumerate(scenarios):
@@ -230,7 +232,7 @@ class _BatchRun:
             self.batch.reset()
         for i, pid in self.pids.items():
             pid.reset()
-            pid.set_goal(scenarios[i].waypoints[0])
+            set_mission(pid, scenarios[i])
         x = np.array([sc.start for sc in scenarios])
         states = np.empty((E, total + 1, 13))
         states[:, 0] = x

@@ -136,7 +136,7 @@ def reference_metrics(scenario, hull_length: float, t: np.ndarray, states: np.nd
     out.update(dict.fromkeys(keys))
     if ref is None:
         return out
-    path = ref if isinstance(ref, Path) else _trajectory_path(ref)
+    path = ref if isinstance(ref, Path) else ref.as_path()
     progress, cross = path.track(states[:, :3], path.window(hull_length))
     counted = progress >= ACQUISITION * path.length
     end_reached = (progress >= path.length - scenario.switch_distance) & (
@@ -157,11 +157,3 @@ def reference_metrics(scenario, hull_length: float, t: np.ndarray, states: np.nd
             out["along_track_speed_mean"] = float((progress[last] - progress[first]) / (t[last] - t[first]))
     return files.strict(out)
 
-
-def _trajectory_path(traj: Trajectory) -> Path:
-    """The polyline of a trajectory as a path (points where it stands still dropped), for its cross-track error."""
-    keep = np.r_[True, np.linalg.norm(np.diff(traj.points, axis=0), axis=1) > 1e-6]
-    points = traj.points[keep]
-    if len(points) < 2:
-        points = np.array([traj.points[0], traj.points[0] + [1e-3, 0.0, 0.0]])
-    return Path(points, speed=max(traj.length / max(traj.duration, 1e-9), 1e-3))

@@ -324,6 +324,52 @@ def _file_goal(value, where: str) -> np.ndarray:
     return make_state(a) if a.shape == (3,) else a
 
 
+def _read_mapping(p: pathlib.Path, kind: str) -> dict:
+    """The mapping in the JSON or YAML file ``p`` (ValueError naming the file as ``kind``): a regular
+    UTF-8 file of at most 16 MiB holding a mapping with string keys."""
+    try:
+        if not p.is_file():
+            why = "it is not a regular file" if p.exists() else "No such file or directory"
+            raise ValueError(f"{kind} {p} cannot be read: {why}")
+        if p.stat().st_size > MAX_FILE_BYTES:
+            raise ValueError(f"{kind} {p} is larger than {MAX_FILE_BYTES >> 20} MiB")
+        text = p.read_bytes().decode("utf-8")
+    except OSError as exc:
+        raise ValueError(f"{kind} {p} cannot be read: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{kind} {p} is not UTF-8 text: {exc.reason} at byte {exc.start}") from None
+    try:
+        data = json.loads(text) if p.suffix == ".json" else yaml.safe_load(text)
+    except (json.JSONDecodeError, yaml.YAMLError) as exc:
+        raise ValueError(f"{kind} {p} is not valid {'JSON' if p.suffix == '.json' else 'YAML'}: {exc}") from None
+    except RecursionError:
+        raise ValueError(f"{kind} {p} is nested too deeply") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{kind} {p} must hold a mapping (a JSON object)")
+    if not all(isinstance(k, str) for k in data):
+        raise ValueError(f"{kind} {p}: keys must be strings, got {sorted(map(repr, data))}")
+    return data
+
+
+def load_path(path) -> Path:
+    """A :class:`~warp_mppi.reference.Path` from a JSON or YAML file holding a scenario file's ``path``
+    mapping (``{points, speed, heading, corner_radius}``), at its top level or under a ``path`` key."""
+    p = pathlib.Path(path)
+    data = _read_mapping(p, "path file")
+    if set(data) == {"path"}:
+        data = data["path"]
+    if isinstance(data, dict):
+        _check_file_values({"path": data}, p)
+    return path_from_dict(data, f"path file {p}")
+
+
+def with_path(scenario: Scenario, path: Path, *, duration: float | None = None) -> Scenario:
+    """``scenario`` following ``path`` instead of its mission, for ``duration`` s (None: the path's
+    time at its speed, plus 15 % and 20 s)."""
+    return scenario.replace(waypoints=(), path=path, trajectory=None,
+                            duration=duration if duration is not None else _mission_time(path.duration))  # fmt: skip
+
+
 def load_scenario(path) -> Scenario:
     """A :class:`Scenario` from a JSON or YAML file (``.json``, ``.yaml``, ``.yml``).
 
@@ -339,27 +385,7 @@ def load_scenario(path) -> Scenario:
     as a radius, a string for a number), files over 16 MiB or nested too deeply are refused.
     """
     p = pathlib.Path(path)
-    try:
-        if not p.is_file():
-            why = "it is not a regular file" if p.exists() else "No such file or directory"
-            raise ValueError(f"scenario file {p} cannot be read: {why}")
-        if p.stat().st_size > MAX_FILE_BYTES:
-            raise ValueError(f"scenario file {p} is larger than {MAX_FILE_BYTES >> 20} MiB")
-        text = p.read_bytes().decode("utf-8")
-    except OSError as exc:
-        raise ValueError(f"scenario file {p} cannot be read: {exc.strerror}") from None
-    except UnicodeDecodeError as exc:
-        raise ValueError(f"scenario file {p} is not UTF-8 text: {exc.reason} at byte {exc.start}") from None
-    try:
-        data = json.loads(text) if p.suffix == ".json" else yaml.safe_load(text)
-    except (json.JSONDecodeError, yaml.YAMLError) as exc:
-        raise ValueError(f"scenario file {p} is not valid {'JSON' if p.suffix == '.json' else 'YAML'}: {exc}") from None
-    except RecursionError:
-        raise ValueError(f"scenario file {p} is nested too deeply") from None
-    if not isinstance(data, dict):
-        raise ValueError(f"scenario file {p} must hold a mapping (a JSON object)")
-    if not all(isinstance(k, str) for k in data):
-        raise ValueError(f"scenario file {p}: keys must be strings, got {sorted(map(repr, data))}")
+    data = _read_mapping(p, "scenario file")
     unknown = set(data) - _FILE_KEYS
     if unknown:
         raise ValueError(f"scenario file {p}: unknown keys {sorted(unknown)}; allowed: {sorted(_FILE_KEYS)}")
