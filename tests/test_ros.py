@@ -35,6 +35,7 @@ from warp_mppi.ros import messages as msgs
 from warp_mppi import load
 from warp_mppi.control import MPPIConfig, MPPIController
 from warp_mppi.obstacles import Cylinder, Sphere
+from warp_mppi.reference import Path as ReferencePath
 from warp_mppi.sim import Simulator
 from warp_mppi.state import make_goal
 from warp_mppi.ros.controller_node import ControllerNode
@@ -207,6 +208,35 @@ def test_node_command_equals_library_command(context):
     assert len(status) == len(msgs.STATUS_FIELDS) and status[0] == msgs.MODE_ACTIVE
     assert status[1] == pytest.approx(lib.info.ess, rel=1e-6)
     assert ctl.warnings == []
+
+
+def test_path_topic_is_followed_and_one_in_another_frame_refused(context):
+    ctl = controller_node(context, goal=[], path_speed=0.3, odometry_timeout=100.0)
+    feed = Feeder(context, ctl)
+    pub = feed.node.create_publisher(Path, ctl.params.path_topic, 10)
+    spin_until(context, lambda: pub.get_subscription_count() > 0, "path discovery")
+    corners = [[0.0, 0.0, -50.0], [0.0, 0.0, -50.0], [4.0, 0.0, -50.0], [4.0, 3.0, -50.0]]  # a repeated pose
+    m = msgs.path_msg(np.array([make_goal(c) for c in corners]), 0, 0.1, "map")
+    pub.publish(m)
+    feed.flush()
+    assert "path refused" in ctl.warnings[-1] and "'map'" in ctl.warnings[-1]
+    assert ctl.controller.reference is None
+    m.header.frame_id = "world"
+    pub.publish(m)
+    feed.flush()
+    ref = ctl.controller.reference
+    assert ref.speed == 0.3 and ref.points.tolist() == corners[1:]  # the repeat dropped
+    lib = MPPIController(ctl.config, load("rexrov2", variant="controller"), make_goal(GOAL))
+    lib.set_path(ReferencePath(corners[1:], speed=0.3))
+    for k in range(2):
+        n = len(feed.wrenches)
+        feed.tick((k + 1) * 100_000_000, START)
+        spin_until(context, lambda n=n: len(feed.wrenches) > n, "commands")
+        np.testing.assert_allclose(feed.wrenches[-1][1], lib.command(START), rtol=1e-6, atol=1e-6)
+    m.poses = m.poses[:1]
+    pub.publish(m)
+    feed.flush()
+    assert "fewer than 2 distinct points" in ctl.warnings[-1]
 
 
 # -- safety ------------------------------------------------------------------------------------------

@@ -14,6 +14,7 @@ from warp_mppi.control import MPPIConfig, MPPIController
 from warp_mppi.control.mppi import PRESETS
 from warp_mppi.experiments import get_scenario
 from warp_mppi.obstacles import Cylinder, Sphere
+from warp_mppi.reference import Path as ReferencePath
 from warp_mppi.sim import Simulator
 from warp_mppi.state import make_goal
 from warp_mppi.vehicles import load as _load
@@ -22,6 +23,7 @@ __all__ = [
     "Cylinder",
     "MPPIConfig",
     "MPPIController",
+    "ReferencePath",
     "Simulator",
     "Sphere",
     "disturbance_of",

@@ -1,7 +1,7 @@
 """The MPPI controller as a ROS 2 node (public rclpy API only).
 
-Inputs: odometry (nav_msgs/Odometry), goal (geometry_msgs/PoseStamped), obstacles
-(visualization_msgs/MarkerArray). Outputs at the control rate: the body wrench
+Inputs: odometry (nav_msgs/Odometry), goal (geometry_msgs/PoseStamped), a path to follow (nav_msgs/Path
+on ``path_topic`` at ``path_speed``, heading along it), obstacles (visualization_msgs/MarkerArray). Outputs at the control rate: the body wrench
 (geometry_msgs/WrenchStamped), one std_msgs/Float64 per thruster, the plan (nav_msgs/Path) and a status
 (std_msgs/Float64MultiArray, layout in :data:`~warp_mppi.ros.messages.STATUS_FIELDS`).
 
@@ -27,7 +27,9 @@ from visualization_msgs.msg import MarkerArray
 
 from . import messages as msgs
 from . import params as prm
-from ._lib import MPPIController, disturbance_of, load_obstacles, load_vehicle, make_config, make_goal, preset_names
+from ._lib import (
+    MPPIController, ReferencePath, disturbance_of, load_obstacles, load_vehicle, make_config, make_goal, preset_names,
+)
 
 ODOMETRY_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)  # matches reliable and best effort
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -123,6 +125,8 @@ class ControllerNode(prm.ParameterNode):
         self._status_pub = self.create_publisher(Float64MultiArray, p.status_topic, 10) if p.status_topic else None
         self.create_subscription(Odometry, p.odometry_topic, self._on_odometry, ODOMETRY_QOS)
         self.create_subscription(PoseStamped, p.goal_topic, self._on_goal, 10)
+        if p.path_topic:
+            self.create_subscription(Path, p.path_topic, self._on_path, 10)
         if p.obstacles_topic:
             self.create_subscription(MarkerArray, p.obstacles_topic, self._on_obstacles, 10)
         self._watchdog_timer = self.create_timer(cfg.dt, self._watchdog)
@@ -288,6 +292,34 @@ class ControllerNode(prm.ParameterNode):
         self._forward(caught)
         self._has_goal = True
         self.get_logger().info(f"goal {np.round(goal[:3], 3).tolist()} q {np.round(goal[3:7], 4).tolist()}")
+
+    def _on_path(self, msg: Path) -> None:
+        p = self.params
+        if msg.header.frame_id != p.world_frame:
+            self._warn(f"path refused: frame_id {msg.header.frame_id!r} is not world_frame {p.world_frame!r}")
+            return
+        points, problem = msgs.path_to_points(msg, ned=self._ned)
+        if problem is None:
+            try:
+                path = ReferencePath(points, speed=p.path_speed)
+            except ValueError as exc:
+                problem = str(exc)
+        if problem is not None:
+            self._warn(f"path refused: {problem}")
+            return
+        current = self.controller.reference
+        if isinstance(current, ReferencePath) and np.array_equal(current.points, path.points):
+            return  # the same path again (a sender that repeats it)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            try:
+                self.controller.set_path(path)
+            except ValueError as exc:  # more points than the buffer holds
+                self._warn(f"path refused: {exc}")
+                return
+        self._forward(caught)
+        self._has_goal = True
+        self.get_logger().info(f"path of {len(points)} points, {path.length:.1f} m at {p.path_speed:g} m/s")
 
     def _on_obstacles(self, msg: MarkerArray) -> None:
         obstacles, problems = msgs.markers_to_obstacles(msg, self.params.world_frame, ned=self._ned)

@@ -83,6 +83,23 @@ def pose_to_goal(msg: PoseStamped, *, ned: bool = False):
     return np.concatenate([pos, q, np.zeros(6)]), None
 
 
+def path_to_points(msg: Path, *, ned: bool = False):
+    """(points (N, 3) ENU, problem): the positions of a nav_msgs/Path, consecutive repeats dropped (a
+    planner's path may hold the same pose twice); problem None or a reason to refuse it."""
+    pos = np.array([[ps.pose.position.x, ps.pose.position.y, ps.pose.position.z] for ps in msg.poses], dtype=np.float64)
+    if len(pos) == 0:
+        return None, "no poses"
+    if not np.isfinite(pos).all():
+        return None, "non-finite position"
+    if ned:
+        pos = np.array([frames.flip_world(p) for p in pos])
+    keep = np.r_[True, np.linalg.norm(np.diff(pos, axis=0), axis=1) > 1e-6]
+    pos = pos[keep]
+    if len(pos) < 2:
+        return None, "fewer than 2 distinct points"
+    return pos, None
+
+
 def goal_from_list(values, *, ned: bool = False) -> np.ndarray:
     """A goal state from [x, y, z] or [x, y, z, qx, qy, qz, qw] (ValueError for a zero quaternion)."""
     v = np.asarray(values, dtype=np.float64)
