@@ -34,6 +34,7 @@ import math
 import numpy as np
 
 from . import checks
+from .state import make_state
 
 HEADINGS = ("along",)
 ARC_STEP = math.radians(10.0)  # largest angle between the points of a rounded corner
@@ -297,6 +298,12 @@ class Trajectory:
         if self.yaws is not None:
             d["yaws"] = self.yaws.tolist()
         return d
+
+
+def end_state(reference: Path | Trajectory) -> np.ndarray:
+    """(13,) the end state of a path or trajectory: its last point at rest, level, at its last desired yaw."""
+    yaw = float((reference.yaws if isinstance(reference, Path) else reference.yaws_rad)[-1])
+    return make_state(reference.polyline[-1], (0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw)))
 
 
 def _segment(station: np.ndarray, s: float) -> int:

@@ -32,7 +32,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import checks
-from ..reference import Path, Trajectory
+from ..reference import Path, Trajectory, end_state
 from ..state import make_state, rotation_matrix
 
 
@@ -64,6 +64,11 @@ class LineOfSight:
     @property
     def info(self):
         return self.inner.info
+
+    @property
+    def goal(self) -> np.ndarray:
+        """(13,) the goal: the end of the path or trajectory at rest (its last yaw), else the inner controller's."""
+        return self.inner.goal if self.reference is None else end_state(self.reference)
 
     def reset(self) -> None:
         """Restart the progress, the integral states, the lead and the inner controller."""

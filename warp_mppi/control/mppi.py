@@ -50,7 +50,7 @@ from ..kernels import reference as kref
 from ..model import integrator_id, pack_vehicle
 from ..obstacles import check_obstacles, clearance
 from ..obstacles import pack as pack_obstacles
-from ..reference import Path, Trajectory
+from ..reference import Path, Trajectory, end_state
 from ..state import rotation_matrix
 from ..vehicles import Vehicle
 from .estimator import observer
@@ -627,9 +627,7 @@ class _MPPIBase:
         _write_at(tr.progress, env, 0.0, float)
         _write_at(tr.segment, env, 0, int)
         _write_at(tr.anchor, env, -1.0, float)
-        end_yaw = float(yaws[-1])
-        g = np.zeros(13)
-        g[:3], g[5], g[6] = pts[-1], np.sin(0.5 * end_yaw), np.cos(0.5 * end_yaw)
+        g = end_state(ref)
         self._goal.write([env], g[None])
         self._goal_states[env] = g
         self._references[env] = ref

@@ -12,7 +12,7 @@ import yaml
 from .. import checks, vehicles
 from ..obstacles import Cylinder, check_obstacles
 from ..obstacles import from_dict as obstacle_from_dict
-from ..reference import Path, Trajectory, path_from_dict, trajectory_from_dict
+from ..reference import Path, Trajectory, end_state, path_from_dict, trajectory_from_dict
 from ..sim import MAX_PHYSICS_DT
 from ..state import make_state
 from ..vehicles import Vehicle
@@ -85,7 +85,7 @@ class Scenario:
         if self.path is not None and self.trajectory is not None:
             raise ValueError("a scenario holds exactly one of waypoints, path and trajectory; it has both path and trajectory")
         if reference is not None:
-            end = reference_end(reference)
+            end = end_state(reference)
             if wps and not (len(wps) == 1 and np.allclose(wps[0], end)):
                 raise ValueError("a scenario holds exactly one of waypoints, path and trajectory; leave waypoints "
                                  "empty with a path or trajectory (they end at its end point)")  # fmt: skip
@@ -144,12 +144,6 @@ class Scenario:
 
     def replace(self, **changes) -> Scenario:
         return dataclasses.replace(self, **changes)
-
-
-def reference_end(reference: Path | Trajectory) -> np.ndarray:
-    """The end state of a path or trajectory: its last point at rest, at its last desired yaw."""
-    yaw = float((reference.yaws if isinstance(reference, Path) else reference.yaws_rad)[-1])
-    return make_state(reference.polyline[-1], (0.0, 0.0, np.sin(0.5 * yaw), np.cos(0.5 * yaw)))
 
 
 REFERENCE_LENGTH = 2.6  # m, the RexROV2's hull length: built-in scenarios are drawn for it
