@@ -20,6 +20,7 @@ from warp_mppi.experiments import get_scenario, make_controller, run
         ("obstacles.py", ["--buoyancies", "neutral", "negative"], 4),
         ("sweeps.py", ["--sweep", "smoothing", "samples", "--values", "32", "64"], None),
         ("timing.py", ["--samples-list", "32", "64", "--horizons", "5"], 2),
+        ("missions.py", ["--tasks", "survey", "helix", "--controllers", "mppi", "pid"], 4),
     ],
 )
 def test_scripts_run_short(script, extra, rows, tmp_path, monkeypatch, capsys):

@@ -216,11 +216,6 @@ class Path:
             out_s[k], out_d[k] = progress, d[best]
         return out_s, out_d
 
-    def as_dict(self) -> dict:
-        """The scenario-file mapping of this path."""
-        return {"points": self.points.tolist(), "speed": self.speed, "heading": self.heading,
-                "corner_radius": self.corner_radius}  # fmt: skip
-
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Trajectory:
@@ -292,12 +287,6 @@ class Trajectory:
         if len(points) < 2:
             points = np.array([self.points[0], self.points[0] + [1e-3, 0.0, 0.0]])
         return Path(points, speed=min(max(self.length / max(self.duration, 1e-9), 1e-3), 10.0))
-
-    def as_dict(self) -> dict:
-        d = {"times": self.times.tolist(), "points": self.points.tolist()}
-        if self.yaws is not None:
-            d["yaws"] = self.yaws.tolist()
-        return d
 
 
 def end_state(reference: Path | Trajectory) -> np.ndarray:

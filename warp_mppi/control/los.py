@@ -16,10 +16,12 @@ integral states
     y_int' = Delta y_e / (Delta^2 + (y_e + sigma y_int)^2)      (z_int likewise)
 
 that cancel a constant current's drift (Borhaug et al. 2008, eq. 7-8). The pose controller is given
-an aim point ``lead`` metres along d from the vehicle (the end point once the aim passes it) and the
+an aim point ``lead`` metres along d from the vehicle (on the last segment no further than the end,
+and the end point itself within Delta of it) and the
 heading rule's yaw at s. A position controller's push depends on the distance to its aim, not on a
-speed; so the lead is adapted to hold the path's speed: lead' = k_lead (speed - u_along), u_along the
-velocity along t, within [0.1 Delta, 20 Delta].
+speed; so the lead is adapted to hold the path's speed, by the relative speed error over a time
+constant tau_lead: lead' = lead (speed - u_along) / (speed tau_lead), u_along the velocity along t,
+within [0.1 Delta, 20 Delta] (a relative rule: the same on a 0.5 m and a 5 m vehicle).
 
 On a :class:`~warp_mppi.reference.Trajectory` the aim point is the trajectory's position at the
 clock plus ``lead`` metres along its direction of travel, the lead adapted by the along-track
@@ -46,16 +48,18 @@ class LineOfSight:
         dt: control period (s).
         lookahead: Delta (m, > 0); None = ``hull_length``.
         integral_gain: sigma (>= 0).
-        lead_gain: k_lead (1/s, >= 0) of the speed-holding lead.
+        lead_time: tau_lead (s, > 0) of the speed-holding lead.
+        lead_gain: k_lead (1/s, >= 0) of a trajectory's lead.
     """
 
     def __init__(self, inner, *, hull_length: float, dt: float, lookahead: float | None = None,
-                 integral_gain: float = 0.2, lead_gain: float = 1.0):  # fmt: skip
+                 integral_gain: float = 0.2, lead_time: float = 5.0, lead_gain: float = 1.0):  # fmt: skip
         self.inner = inner
         self.hull_length = checks.positive("hull_length (m)", hull_length)
         self.dt = checks.positive("dt (s)", dt)
         self.lookahead = checks.positive("lookahead (m)", hull_length if lookahead is None else lookahead)
         self.integral_gain = checks.number("integral_gain", integral_gain, low=0.0)
+        self.lead_time = checks.positive("lead_time (s)", lead_time)
         self.lead_gain = checks.number("lead_gain (1/s)", lead_gain, low=0.0)
         self.action_limits = inner.action_limits
         self.reference: Path | Trajectory | None = None
@@ -122,10 +126,12 @@ class LineOfSight:
         direction = delta * t - shifted[0] * n - shifted[1] * b
         direction /= np.linalg.norm(direction)
         u_along = (rotation_matrix(x[3:7]) @ x[7:10]) @ t
-        self.lead = float(np.clip(self.lead + self.dt * self.lead_gain * (path.speed - u_along),
-                                  0.1 * delta, 20.0 * delta))  # fmt: skip
-        end = path.polyline[-1]
-        aim = end if s + self.lead >= path.length else p + self.lead * direction
+        growth = np.exp(np.clip(self.dt * (path.speed - u_along) / (path.speed * self.lead_time), -0.5, 0.5))
+        self.lead = float(np.clip(self.lead * growth, 0.1 * delta, 20.0 * delta))
+        # on the last segment the lead stops at the end, and within the lookahead the aim is the end point
+        remaining = path.length - s
+        lead = min(self.lead, remaining) if np.allclose(t, path.tangent_at(path.length)) else self.lead
+        aim = path.polyline[-1] if remaining < delta else p + lead * direction
         self.aim = aim
         yaw = path.yaw_at(s)
         return make_state(aim, (0.0, 0.0, np.sin(0.5 * yaw), np.cos(0.5 * yaw)))

@@ -126,11 +126,13 @@ def reference_metrics(scenario, hull_length: float, t: np.ndarray, states: np.nd
     scenario's ``switch_distance``) while the position was within ``switch_distance`` of the end point,
     so every segment was traversed in order (the tracker never skips ahead); ``time_to_complete``
     (s, None if not). ``reference_rms_error`` (m, trajectories): position against the timed reference.
-    ``position_rms_error`` (m): position against the final goal, every run.
+    ``position_rms_error`` (m): position against the final goal over the whole run, for goals
+    (station keeping); None with a path or trajectory.
     """
-    goal = scenario.waypoints[-1][:3]
-    out = {"position_rms_error": float(np.sqrt(np.mean(np.sum((states[:, :3] - goal) ** 2, axis=1))))}
     ref = scenario.reference
+    goal = scenario.waypoints[-1][:3]
+    rms = float(np.sqrt(np.mean(np.sum((states[:, :3] - goal) ** 2, axis=1))))
+    out = {"position_rms_error": rms if ref is None else None}
     keys = ("cross_track_rms_error", "cross_track_max_error", "along_track_speed_mean", "completed",
             "time_to_complete", "reference_rms_error")  # fmt: skip
     out.update(dict.fromkeys(keys))
