@@ -73,7 +73,8 @@ def main(argv=None) -> int:
             if mission:
                 ok &= np.array([bool(r.metrics["completed"]) for r in runs])
                 row[2] = f"{ok.sum()}/{len(runs)}"
-                row.append(float(np.median([r.metrics["cross_track_rms_error"] for r in runs])))
+                cross = [r.metrics["cross_track_rms_error"] for r in runs if r.metrics["cross_track_rms_error"] is not None]
+                row.append(float(np.median(cross)) if cross else None)  # None: no run got past 5 % of the path
             rows.append(row)
     header = ["condition", "controller", "success", "median final error (m)", "worst final error (m)",
               "runs with collisions"] + (["median cross-track rms (m)"] if mission else [])  # fmt: skip

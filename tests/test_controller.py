@@ -443,3 +443,19 @@ def test_no_warp_allocation_in_steady_state(monkeypatch):
         ctl.command(START)
     monkeypatch.undo()
     assert created == []
+
+
+def test_no_warp_allocation_while_following_a_path(monkeypatch):
+    """A path's reference is evaluated on the device each command without a new Warp array."""
+    from warp_mppi.reference import Path
+
+    ctl = controller(samples=500)
+    ctl.set_path(Path([[0, 0, -50], [10, 0, -50], [10, 5, -50]], speed=0.5, corner_radius=1.0))
+    ctl.command(START)
+    created = count_warp_arrays(monkeypatch)
+    x = START.copy()
+    for k in range(20):
+        x[0] = 0.1 * k
+        ctl.command(x)
+    monkeypatch.undo()
+    assert created == [] and ctl.reference_progress == pytest.approx(1.9, abs=1e-4)

@@ -130,8 +130,36 @@ def test_cuda_no_allocation_in_steady_state():
         ctl.set_current([0.01 * i, 0.0, 0.0])
         ctl.set_goal(make_goal([10.0, 0.01 * i, -50.0]))
         ctl.command(START)
+    ctl.set_path(get_scenario("survey").path)  # a path: its buffers exist already
+    for _ in range(50):
+        ctl.command(START)
     wp.synchronize_device(dev)
     assert wp.get_mempool_used_mem_current(dev) == before
+
+
+def test_cuda_path_and_trajectory_match_the_cpu_and_replay_in_the_graph():
+    """The reference kernel inside the captured graph: a path and a trajectory set after the capture give
+    the CPU's references and progress (float32 rounding) and the graph equals eager launches."""
+    survey, helix = get_scenario("survey"), get_scenario("helix")
+    cfg = MPPIConfig(samples=512, device=CUDA, state_weights=survey.state_weights)
+    graph, eager = (MPPIController(c, rexrov2("controller"), GOAL) for c in (cfg, cfg.replace(cuda_graph=False)))
+    cpu = MPPIController(cfg.replace(device="cpu"), rexrov2("controller"), GOAL)
+    for ref in (survey.path, helix.trajectory):
+        for ctl in (graph, eager, cpu):
+            ctl.set_path(ref) if ref is survey.path else ctl.set_trajectory(ref)
+        for k in range(6):
+            x = make_goal(survey.path.point_at(0.3 * k) + [0.0, 0.1, 0.0])
+            np.testing.assert_array_equal(graph.command(x), eager.command(x))
+            cpu.command(x)
+            np.testing.assert_allclose(graph.reference_states, cpu.reference_states, atol=2e-5)
+            assert graph.reference_progress == pytest.approx(cpu.reference_progress, abs=1e-4)
+
+
+def test_cuda_closed_loop_survey_leg():
+    sc = get_scenario("survey", duration=30.0)
+    ctl = make_controller("mppi", sc, config=MPPIConfig(device=CUDA, state_weights=sc.state_weights))
+    m = run(sc, ctl, device=CUDA).metrics
+    assert m["cross_track_rms_error"] < 0.1 and m["along_track_speed_mean"] == pytest.approx(0.5, rel=0.05)
 
 
 # -- batches ---------------------------------------------------------------------------------------

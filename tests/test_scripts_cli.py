@@ -21,11 +21,13 @@ from warp_mppi.experiments import get_scenario, make_controller, run
         ("sweeps.py", ["--sweep", "smoothing", "samples", "--values", "32", "64"], None),
         ("timing.py", ["--samples-list", "32", "64", "--horizons", "5"], 2),
         ("missions.py", ["--tasks", "survey", "helix", "--controllers", "mppi", "pid"], 4),
+        ("robustness.py", ["--layout", "survey", "--seeds", "1", "--conditions", "current", "noise",
+                           "--controllers", "mppi"], 2),
     ],
 )
 def test_scripts_run_short(script, extra, rows, tmp_path, monkeypatch, capsys):
     if script == "sweeps.py":
-        extra = ["--sweep", "samples", "--values", "32", "64"]
+        extra = ["--sweep", "samples", "--values", "32", "64", "--scenario", "survey"]
         rows = 2
     code = run_script(script, [*SHORT, "--out", str(tmp_path), *extra], monkeypatch)
     out = capsys.readouterr().out
