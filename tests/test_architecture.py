@@ -29,7 +29,7 @@ LAYERS = [
     {"checks", "state", "vehicles", "files"},
     {"kernels"},
     {"devices", "model"},
-    {"obstacles"},
+    {"obstacles", "reference"},
     {"sim"},
     {"control"},
     {"record"},

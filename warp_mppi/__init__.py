@@ -8,6 +8,7 @@ Layout (each module imports only from those above it in this list)::
     kernels             all Warp code: dynamics, costs, rollout, reductions, plant
     devices, model      Warp device selection; the vehicle packed for the kernels, NumPy model API
     obstacles           shapes: validation, kernel packing, distance, drawing
+    reference           paths and trajectories: validation, the polyline the kernels follow, NumPy tracking
     sim                 the batched plant simulator
     control             the Controller protocol, MPPI (one or E environments), PID baselines
     record              Rerun recordings (uses only the Controller protocol)

@@ -347,6 +347,11 @@ def bytes_per_env(config: MPPIConfig) -> int:
     return K * per_sample + rows + reference + _OBSTACLE_BYTES * config.max_obstacles
 
 
+# the per-environment scalars of kernels.reference.ReferenceTrack
+_TRACK_SCALARS = (("kind", int), ("count", int), ("speed", float), ("window", float), ("progress", float),
+                  ("segment", int), ("anchor", float), ("anchor_segment", int))  # fmt: skip
+
+
 class _Rows:
     """A per-environment device array written from the host without allocating: on the CPU the
     device array's own memory, on CUDA a pinned host copy from which the written rows are copied."""
@@ -354,7 +359,7 @@ class _Rows:
     def __init__(self, n: int, dtype, width: int, device: wp.Device):
         self.array = wp.zeros(n, dtype=dtype, device=device)
         self.host = wp.zeros(n, dtype=dtype, device="cpu", pinned=True) if device.is_cuda else self.array
-        self.view = self.host.numpy().view(np.float32).reshape(n, width)
+        self.view = self.host.numpy().view(np.int32 if dtype is int else np.float32).reshape(n, width)
         self.device = device
 
     def write(self, rows: Sequence[int], values: np.ndarray) -> None:
@@ -390,11 +395,6 @@ def _env_rows(name: str, value, n: int, width: int | None, *, low: float | None,
         bad = int(np.argwhere(a <= low if strict else a < low)[0][0])
         raise ValueError(f"{name}[{bad}] must be {'>' if strict else '>='} {low:g}, got {a[bad].tolist()}")
     return a
-
-
-def _write_at(array: wp.array, index: int, value, dtype) -> None:
-    """array[index] <- value, from the host, on any device."""
-    wp.copy(array, wp.array([value], dtype=dtype, device="cpu"), dest_offset=index, count=1)
 
 
 def _run_all(launches: Sequence[wp.Launch]):
@@ -511,12 +511,13 @@ class _MPPIBase:
             self._reference = wp.zeros((E, T), dtype=dynamics.vec13)  # the desired state after each step
             self._track = kref.ReferenceTrack()
             tr, P = self._track, cfg.max_reference_points
-            tr.kind, tr.goal, tr.count = wp.zeros(E, dtype=int), self._goal.array, wp.zeros(E, dtype=int)
+            tr.goal = self._goal.array
             tr.points, tr.station, tr.yaw = (wp.zeros((E, P), dtype=wp.vec3), wp.zeros((E, P), dtype=float),
                                              wp.zeros((E, P), dtype=float))  # fmt: skip
-            tr.speed, tr.window, tr.progress = (wp.zeros(E, dtype=float) for _ in range(3))
-            tr.segment, tr.anchor_segment = wp.zeros(E, dtype=int), wp.zeros(E, dtype=int)
-            tr.anchor = wp.full(E, -1.0, dtype=float)
+            # per-environment scalars, written from the host without allocating (set_goal may come every step)
+            self._track_rows = {name: _Rows(E, dtype, 1, dev) for name, dtype in _TRACK_SCALARS}
+            for name, rows in self._track_rows.items():
+                setattr(tr, name, rows.array)
             tr.dt = cfg.dt
             self._plan = wp.zeros((E, T), dtype=wp.spatial_vector)
             self._smoothed = None if dev.is_cuda else wp.zeros((E, T + 1), dtype=wp.spatial_vector)  # CPU smoothing
@@ -603,7 +604,7 @@ class _MPPIBase:
         self._goal.write([env], g[None])
         self._goal_states[env] = g
         self._references[env] = None
-        _write_at(self._track.kind, env, kref.GOAL, int)
+        self._track_rows["kind"].write([env], [[kref.GOAL]])
         if check:
             self._check_goal_clear(env)
 
@@ -621,23 +622,25 @@ class _MPPIBase:
         wp.copy(tr.station[env], wp.array(pad(station, 1), dtype=float, device="cpu"))
         wp.copy(tr.yaw[env], wp.array(pad(yaws, 1), dtype=float, device="cpu"))
         is_path = isinstance(ref, Path)
-        _write_at(tr.count, env, len(pts), int)
-        _write_at(tr.speed, env, ref.speed if is_path else 0.0, float)
-        _write_at(tr.window, env, ref.window(self.vehicle.hull.size[0]) if is_path else 0.0, float)
-        _write_at(tr.progress, env, 0.0, float)
-        _write_at(tr.segment, env, 0, int)
-        _write_at(tr.anchor, env, -1.0, float)
+        window = ref.window(self.vehicle.hull.size[0]) if is_path else 0.0
+        self._write_track([env], count=len(pts), speed=ref.speed if is_path else 0.0, window=window)
+        self._write_track([env], progress=0.0, segment=0, anchor=-1.0)
         g = end_state(ref)
         self._goal.write([env], g[None])
         self._goal_states[env] = g
         self._references[env] = ref
-        _write_at(tr.kind, env, kref.PATH if is_path else kref.TRAJECTORY, int)
+        self._write_track([env], kind=kref.PATH if is_path else kref.TRAJECTORY)
         self._check_goal_clear(env)
+
+    def _write_track(self, rows: Sequence[int], **values) -> None:
+        """Per-environment scalars of the reference track (``kind=``, ``progress=``, ...) of ``rows``."""
+        for name, value in values.items():
+            self._track_rows[name].write(rows, np.full((len(rows), 1), value))
 
     def _write_obstacles(self, env: int, obstacles) -> None:
         items = check_obstacles(obstacles)
         wp.copy(self._obstacles[env], pack_obstacles(items, self.config.max_obstacles))
-        _write_at(self._obstacle_count, env, len(items), int)
+        wp.copy(self._obstacle_count, wp.array([len(items)], dtype=int, device="cpu"), dest_offset=env, count=1)
         self._obstacle_items[env] = items
         self._check_goal_clear(env)
 
@@ -663,9 +666,7 @@ class _MPPIBase:
             self._out.zero_()
             self._previous_valid.zero_()
             self._seed.assign(self._seeds.astype(np.int32))
-            self._track.progress.zero_()
-            self._track.segment.zero_()
-            self._track.anchor.fill_(-1.0)
+            self._write_track(rows, progress=0.0, segment=0, anchor=-1.0)
             self._has_out = False
         else:
             for e in rows:
@@ -673,9 +674,7 @@ class _MPPIBase:
                 self._out[e].zero_()
                 self._previous_valid[e : e + 1].zero_()
                 self._seed[e : e + 1].assign(self._seeds[e : e + 1].astype(np.int32))
-                self._track.progress[e : e + 1].zero_()
-                self._track.segment[e : e + 1].zero_()
-                self._track.anchor[e : e + 1].fill_(-1.0)
+                self._write_track([e], progress=0.0, segment=0, anchor=-1.0)
         if self.config.estimate_disturbance:
             self._disturbance.write(rows, np.zeros((len(rows), 6)))
         self._last_out[rows] = 0.0
