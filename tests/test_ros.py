@@ -237,6 +237,8 @@ def test_path_topic_is_followed_and_one_in_another_frame_refused(context):
     pub.publish(m)
     feed.flush()
     assert "fewer than 2 distinct points" in ctl.warnings[-1]
+    feed.send_goal(corners[-1])  # a goal at the path's end still ends the path
+    assert ctl.controller.reference is None
 
 
 # -- safety ------------------------------------------------------------------------------------------

@@ -284,8 +284,9 @@ class ControllerNode(prm.ParameterNode):
         if problem is not None:
             self._warn(f"goal refused: {problem}")
             return
-        if self._has_goal and np.allclose(goal, self.controller.goal, rtol=0.0, atol=1e-9):
-            return  # the same goal again (a goal sender that repeats it)
+        ctl = self.controller
+        if self._has_goal and ctl.reference is None and np.allclose(goal, ctl.goal, rtol=0.0, atol=1e-9):
+            return  # the same goal again (a goal sender that repeats it); a goal ends a path even at its end
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             self.controller.set_goal(goal)
