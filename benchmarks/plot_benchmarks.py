@@ -8,6 +8,8 @@ import argparse
 import json
 import pathlib
 
+from warp_mppi import files
+
 
 def main():
     import matplotlib
@@ -22,7 +24,10 @@ def main():
     ap.add_argument("--out", default="docs/benchmarks.png")
     ap.add_argument("--force", action="store_true")
     args = ap.parse_args()
-    out = pathlib.Path(args.out)
+    try:
+        out = files.check_path(args.out, "--out")  # a regular file or none: never a device or a FIFO
+    except ValueError as exc:
+        raise SystemExit(str(exc)) from None
     if out.exists() and not args.force:
         raise SystemExit(f"{out} exists; pass --force to overwrite it")
     fig, ax = plt.subplots(figsize=(7, 4.5))
@@ -41,7 +46,8 @@ def main():
     ax.legend(fontsize=8)
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
+    with files.atomic_path(out, overwrite=args.force) as temp:  # complete or absent
+        fig.savefig(temp, dpi=110)
     print(f"wrote {out}")
 
 

@@ -14,6 +14,8 @@ the device), with a progress line per batch; --ray auto|ray://HOST:10001 runs th
 The tables and files are those of one run at a time.
 """
 
+import sys
+
 import numpy as np
 
 from warp_mppi import vehicles
@@ -54,7 +56,7 @@ def main(argv=None) -> int:
     for cond in args.conditions:
         for ctl in args.controllers:
             for seed in range(args.seeds):
-                case = {"scenario_name": args.layout, "controller": ctl, "buoyancy": "neutral", "seed": seed}
+                case = {"scenario_name": args.layout, "controller": ctl, "buoyancy": None, "seed": seed}
                 case.update(condition_case(cond, seed, thrusters))
                 case["label"] = cond
                 cases.append(case)
@@ -65,19 +67,24 @@ def main(argv=None) -> int:
     for cond in args.conditions:
         for ctl in args.controllers:
             runs = [r for c, r in results if c["label"] == cond and c["controller"] == ctl]
-            final = np.array([r.metrics["final_error"] for r in runs])
-            coll = np.array([r.metrics["collisions"] for r in runs])
+            for c, r in results:
+                if r.error is not None and c["label"] == cond and c["controller"] == ctl:
+                    print(f"robustness: {cond} {ctl} seed {c['seed']} failed: {r.error}", file=sys.stderr)
+            done = [r for r in runs if r.error is None]  # a failed run counts as no success
+            final = np.array([r.metrics["final_error"] for r in done])
+            coll = np.array([r.metrics["collisions"] for r in done])
             ok = (final < 0.2) & (coll == 0)
-            row = [cond, ctl, f"{ok.sum()}/{len(runs)}", float(np.median(final)), float(final.max()),
-                   f"{int((coll > 0).sum())}/{len(runs)}"]  # fmt: skip
+            row = [cond, ctl, f"{ok.sum()}/{len(runs)}", float(np.median(final)) if done else None,
+                   float(final.max()) if done else None, f"{int((coll > 0).sum())}/{len(runs)}",
+                   f"{len(runs) - len(done)}/{len(runs)}"]  # fmt: skip
             if mission:
-                ok &= np.array([bool(r.metrics["completed"]) for r in runs])
+                ok &= np.array([bool(r.metrics["completed"]) for r in done])
                 row[2] = f"{ok.sum()}/{len(runs)}"
-                cross = [r.metrics["cross_track_rms_error"] for r in runs if r.metrics["cross_track_rms_error"] is not None]
+                cross = [r.metrics["cross_track_rms_error"] for r in done if r.metrics["cross_track_rms_error"] is not None]
                 row.append(float(np.median(cross)) if cross else None)  # None: no run got past 5 % of the path
             rows.append(row)
     header = ["condition", "controller", "success", "median final error (m)", "worst final error (m)",
-              "runs with collisions"] + (["median cross-track rms (m)"] if mission else [])  # fmt: skip
+              "runs with collisions", "failed runs"] + (["median cross-track rms (m)"] if mission else [])  # fmt: skip
     emit(args, f"robustness_{args.layout}", markdown_table(header, rows))
     return 0
 

@@ -13,6 +13,8 @@ tasks. The compute column is the time of the batched command, which in the noise
 serves all cases of the sweep at once.
 """
 
+import sys
+
 import numpy as np
 
 from warp_mppi.experiments.study import (
@@ -28,7 +30,7 @@ DEFAULTS = {
 
 
 def case_for(sweep: str, value, scenario: str = "forward") -> dict:
-    case = {"scenario_name": scenario, "controller": "mppi", "buoyancy": "neutral"}
+    case = {"scenario_name": scenario, "controller": "mppi", "buoyancy": None}
     if sweep == "samples":
         case["samples"] = int(value)
     elif sweep == "horizon":
@@ -59,6 +61,10 @@ def main(argv=None) -> int:
         mission = bool(runs) and runs[0].metrics["cross_track_rms_error"] is not None
         rows = []
         for value, r in zip(values, runs):
+            if r.error is not None:  # the run stopped early: its row says why instead of partial figures
+                print(f"sweeps: {sweep} = {value} failed: {r.error}", file=sys.stderr)
+                rows.append([str(value), f"failed: {r.error}", *["-"] * 7])
+                continue
             m = r.metrics
             jitter = float(np.mean(np.abs(np.diff(r.commands, axis=0)))) if len(r.commands) > 1 else 0.0
             rows.append(

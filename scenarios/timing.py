@@ -15,7 +15,7 @@ def main(argv=None) -> int:
     if args.duration is None:
         args.duration = 10.0
     cases = [
-        {"scenario_name": "forward", "controller": "mppi", "buoyancy": "neutral", "samples": k, "horizon": t}
+        {"scenario_name": "forward", "controller": "mppi", "buoyancy": None, "samples": k, "horizon": t}
         for t in args.horizons
         for k in args.samples_list
     ]

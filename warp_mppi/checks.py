@@ -33,7 +33,10 @@ def number(name: str, value, *, low: float | None = None, high: float | None = N
     """``value`` as a finite float in [low, high] ((low, high] with ``strict``)."""
     if not _is_number(value):
         raise TypeError(f"{name} must be a number, got {value!r}")
-    v = float(value)
+    try:
+        v = float(value)
+    except OverflowError:  # an integer of absurd size
+        raise ValueError(f"{name} must be a finite number, got an integer of {len(str(abs(value)))} digits") from None
     below = low is not None and (v <= low if strict else v < low)
     if not np.isfinite(v) or below or (high is not None and v > high):
         lo = "" if low is None else f"{'>' if strict else '>='} {low:g}"
@@ -92,8 +95,27 @@ def vector(name: str, value, n: int, *, low: float | None = None, strict: bool =
     return a
 
 
+def no_text_or_bools(name: str, value) -> None:
+    """TypeError naming ``name`` if ``value`` (a number, a nested sequence or an array) holds text or
+    booleans, which NumPy would otherwise turn into numbers ("1.5" -> 1.5, True -> 1.0)."""
+    todo = [value]
+    while todo:
+        v = todo.pop()
+        if isinstance(v, np.ndarray):
+            if v.dtype.kind in "bUS":
+                raise TypeError(f"{name} must hold numbers, got an array of {v.dtype}")
+            if v.dtype.kind == "O":
+                todo.extend(reversed(v.ravel().tolist()))  # a stack: the first item is checked first
+        elif isinstance(v, (bool, np.bool_, str, bytes)):
+            raise TypeError(f"{name} must hold numbers, not {v!r}")
+        elif isinstance(v, (list, tuple)):
+            todo.extend(reversed(v))
+
+
 def finite_array(name: str, value, width: int) -> np.ndarray:
-    """``value`` as a float64 (N, width) array; a single row is accepted. Rejects NaN/inf."""
+    """``value`` as a float64 (N, width) array; a single row is accepted. Rejects NaN/inf, text and
+    booleans; errors name the first bad row."""
+    no_text_or_bools(name, value)
     try:
         a = np.array(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -103,7 +125,8 @@ def finite_array(name: str, value, width: int) -> np.ndarray:
     if a.ndim != 2 or a.shape[1] != width or a.shape[0] < 1:
         raise ValueError(f"{name} must have shape (N, {width}) or ({width},) with N >= 1, got {np.shape(value)}")
     if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} must be finite (no NaN or inf)")
+        row = int(np.nonzero(~np.isfinite(a).all(axis=1))[0][0])
+        raise ValueError(f"{name}[{row}] must be finite (no NaN or inf), got {a[row].tolist()}")
     return a
 
 

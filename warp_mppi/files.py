@@ -11,7 +11,12 @@ Guarantees (docs/reliability.md):
   while a run is going, so that a second run writing the same path stops at its start, not at its
   end. The operating system releases the lock when the process dies, however it dies.
 * :func:`check_path` refuses names the file system cannot hold (too long, a folder, a parent that is
-  a file) before anything runs.
+  a file) and existing files that are not regular files (a device node, a FIFO, a socket) before
+  anything runs; :func:`commit` checks the latter again just before it renames.
+* :func:`read_input` reads an input file (vehicle, scenario, obstacles, configuration) only if it
+  is a regular file under its kind's size limit (:data:`INPUT_LIMITS`), and :func:`parse_data`
+  parses JSON or YAML with bounded nesting and aliases and no duplicate keys, each problem one
+  ``ValueError`` naming the file.
 * :func:`strict_json` is standard JSON: ``null`` where a number has no value (NaN, infinity).
 * :func:`handle_signals` turns SIGINT, SIGTERM and SIGHUP into :class:`Interrupted` in the main
   thread; :func:`critical` defers them while a file is being closed or committed, so that an
@@ -36,11 +41,14 @@ import threading
 
 import numpy as np
 
+from .vehicles.reading import INPUT_LIMITS, MAX_ALIASES, MAX_DEPTH, InputError, not_regular, parse_data, read_input
+
 try:
     import fcntl
 except ImportError:  # pragma: no cover - Windows: claims fall back to exclusive creation
     fcntl = None
 
+__all__ = ["INPUT_LIMITS", "MAX_ALIASES", "MAX_DEPTH", "InputError", "not_regular", "parse_data", "read_input"]
 PREFIX = ".warp-mppi-"
 _NO_HARD_LINKS = {errno.EPERM, errno.EOPNOTSUPP, errno.ENOTSUP, errno.EXDEV, errno.EMLINK, errno.ENOSYS}
 
@@ -84,6 +92,9 @@ def check_path(path, what: str = "output file") -> pathlib.Path:
             raise ValueError(f"{what} {str(p)[:40]}...: the path is longer than the file system allows ({path_max} bytes)")
     if p.is_dir():
         raise ValueError(f"{what} {p} is a directory")
+    problem = not_regular(p)
+    if problem:
+        raise ValueError(f"{what} {p} is {problem}, not a regular file: it is never replaced")
     base = _existing_ancestor(p.parent)
     if not base.is_dir():
         raise ValueError(f"{what} {p}: {base} is not a directory")
@@ -145,6 +156,9 @@ def commit(temp, path, *, overwrite: bool = False) -> None:
     temp, path = pathlib.Path(temp), pathlib.Path(path)
     try:
         _fsync(temp)
+        problem = not_regular(path)
+        if problem:  # appeared (or was swapped) after the run's checks
+            raise FileExistsError(f"{path} is {problem}, not a regular file; it was not replaced")
         if overwrite:
             os.replace(temp, path)
         else:
@@ -321,7 +335,9 @@ class Claim:
 
 # -- signals -------------------------------------------------------------------------------------
 
-SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name))
+SIGNALS = tuple(
+    getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP", "SIGUSR1", "SIGUSR2", "SIGALRM") if hasattr(signal, name)
+)
 
 
 class Interrupted(KeyboardInterrupt):

@@ -19,6 +19,8 @@ from .kernels import costs
 
 
 def _point(name: str, value) -> np.ndarray:
+    if isinstance(value, (str, bytes)) or any(isinstance(v, (str, bytes)) for v in np.ravel(np.asarray(value, dtype=object))):
+        raise TypeError(f"{name} must be a 3-vector of numbers (not text), got {value!r}")
     try:
         p = np.array(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:

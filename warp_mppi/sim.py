@@ -144,10 +144,12 @@ class Simulator:
             raise ValueError("health must lie in [0, 1]")
         self._health.assign(h.astype(np.float32))
 
-    def step(self, wrench_commands, duration: float) -> np.ndarray:
+    def step(self, wrench_commands, duration: float, *, check: bool = True) -> np.ndarray:
         """Hold the body wrench commands (N, 6) or (6,) (N, N m, each within +-1e9) for ``duration`` s
         (a multiple of physics_dt); returns the states. PhysicsError if a state leaves the physical
-        range (the plant keeps the state it reached, for inspection)."""
+        range (the plant keeps the state it reached, for inspection); with ``check=False`` the caller
+        checks each environment (:meth:`state_problems`), and the others go on unaffected (every
+        environment is integrated on its own)."""
         duration = checks.positive("duration", duration)
         u = checks.wrenches(wrench_commands, self.n_envs, name="wrench_commands")
         if duration / self.physics_dt > MAX_SUBSTEPS:
@@ -170,6 +172,8 @@ class Simulator:
         self._fetch()
         self.time += substeps * self.physics_dt
         x = self.states
+        if not check:
+            return x
         finite = np.isfinite(x).all(axis=1)
         problem = checks.state_range_error(x) if finite.all() else None
         if problem or not finite.all():
@@ -180,6 +184,27 @@ class Simulator:
                 "the external load and physics_dt"
             )
         return x
+
+    def state_problems(self, rows=None) -> dict[int, str]:
+        """{environment: why its state is unusable (the PhysicsError text)} of the environments ``rows``
+        (None: all) whose state is not finite or outside the physical ranges."""
+        x = self.states
+        rows = np.arange(self.n_envs) if rows is None else np.asarray(rows, dtype=int)
+        with np.errstate(invalid="ignore"):
+            bounds = np.array([checks.MAX_POSITION] * 3 + [np.inf] * 4 + [checks.MAX_SPEED] * 3 + [checks.MAX_RATE] * 3)
+            bad = ~(np.isfinite(x[rows]).all(axis=1) & (np.abs(x[rows]) <= bounds).all(axis=1))
+        out = {}
+        for r in rows[bad]:
+            if not np.isfinite(x[r]).all():
+                what = "is not finite (NaN or inf)"
+            else:
+                problem = checks.state_range_error(x[r : r + 1])
+                if problem is None:
+                    continue
+                what = f"left the physical range ({problem})"
+            out[int(r)] = (f"the plant state {what} at t = {self.time:g} s: the model ran away; check the wrench, "
+                           "the current, the external load and physics_dt")  # fmt: skip
+        return out
 
     def _fetch(self) -> None:
         """Bring the states and thrusts to the host side (CUDA: copy and wait)."""

@@ -73,6 +73,9 @@ _LOCK = threading.RLock()
 _NO_LOCK = contextlib.nullcontext()
 
 
+MIN_TEMPERATURE, MAX_TEMPERATURE = 1e-30, 1e30  # lambda: float32 keeps costs / lambda meaningful
+
+
 def _locked(method):
     @functools.wraps(method)
     def locked(*args, **kwargs):
@@ -176,7 +179,7 @@ class MPPIConfig:
         if self.threads is not None:
             set_("threads", checks.integer("threads", self.threads, 1, 256))
         set_("dt", checks.number("dt (s)", self.dt, low=0.0, high=10.0, strict=True))
-        set_("temperature", checks.number("temperature", self.temperature, low=1e-30, high=1e30))  # float32
+        set_("temperature", checks.number("temperature", self.temperature, low=MIN_TEMPERATURE, high=MAX_TEMPERATURE))
         if self.noise_std is not None:
             set_("noise_std", tuple(checks.vector("noise_std", self.noise_std, 6, low=0.0, strict=True)))
         set_("state_weights", tuple(checks.vector("state_weights", self.state_weights, 10, low=0.0)))
@@ -377,9 +380,12 @@ class _Rows:
         return self.array.numpy().view(np.float32).reshape(self.view.shape).astype(np.float64)
 
 
-def _env_rows(name: str, value, n: int, width: int | None, *, low: float | None, strict: bool = False) -> np.ndarray:
+def _env_rows(name: str, value, n: int, width: int | None, *, low: float | None, strict: bool = False,
+              high: float | None = None) -> np.ndarray:  # fmt: skip
     """A per-environment parameter: shape (n,) (``width`` None) or (n, width), or (n,) broadcast along
-    each row; finite and >= low (> low with ``strict``)."""
+    each row; numbers (never booleans or text), finite, >= low (> low with ``strict``) and <= high;
+    errors name the first bad row."""
+    checks.no_text_or_bools(name, value)
     try:
         a = np.array(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -390,10 +396,14 @@ def _env_rows(name: str, value, n: int, width: int | None, *, low: float | None,
     if width is not None and a.ndim == 1:
         a = np.repeat(a[:, None], width, axis=1)
     if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} must be finite")
+        bad = int(np.argwhere(~np.isfinite(a))[0][0])
+        raise ValueError(f"{name}[{bad}] must be finite, got {a[bad].tolist()}")
     if low is not None and np.any(a <= low if strict else a < low):
         bad = int(np.argwhere(a <= low if strict else a < low)[0][0])
         raise ValueError(f"{name}[{bad}] must be {'>' if strict else '>='} {low:g}, got {a[bad].tolist()}")
+    if high is not None and np.any(a > high):
+        bad = int(np.argwhere(a > high)[0][0])
+        raise ValueError(f"{name}[{bad}] must be <= {high:g}, got {a[bad].tolist()}")
     return a
 
 
@@ -442,14 +452,18 @@ class _MPPIBase:
         limits = np.array(cfg.action_limits if cfg.action_limits is not None else vehicle.action_limits, dtype=float)
         self.action_limits = limits
         # per-environment parameters: the config's unless given
-        self._seeds = np.full(E, cfg.seed, dtype=np.int64) if seeds is None else _env_rows("seeds", seeds, E, None, low=0.0)
-        if np.any(self._seeds > 2**31 - 1) or np.any(self._seeds != np.round(self._seeds)):
-            raise ValueError("seeds must be integers in [0, 2^31 - 1]")
+        self._seeds = (np.full(E, cfg.seed, dtype=np.int64) if seeds is None
+                       else _env_rows("seeds", seeds, E, None, low=0.0, high=2**31 - 1))  # fmt: skip
+        if np.any(self._seeds != np.round(self._seeds)):
+            bad = int(np.argmax(self._seeds != np.round(self._seeds)))
+            raise ValueError(f"seeds[{bad}] must be an integer in [0, 2^31 - 1], got {self._seeds[bad]!r}")
         self._seeds = self._seeds.astype(np.int64)
         self._temperature = (np.full(E, cfg.temperature) if temperature is None
-                             else _env_rows("temperature", temperature, E, None, low=0.0, strict=True))  # fmt: skip
+                             else _env_rows("temperature", temperature, E, None, low=MIN_TEMPERATURE,
+                                            high=MAX_TEMPERATURE))  # MPPIConfig's range  # fmt: skip
         self._noise_std = (np.tile(default_noise_std(cfg, vehicle), (E, 1)) if noise_std is None
-                           else _env_rows("noise_std", noise_std, E, 6, low=0.0, strict=True))  # fmt: skip
+                           else _env_rows("noise_std", noise_std, E, 6, low=0.0, strict=True,
+                                          high=float(np.finfo(np.float32).max)))  # fmt: skip
         self._state_weights = (np.tile(np.array(cfg.state_weights), (E, 1)) if state_weights is None
                                else _env_rows("state_weights", state_weights, E, 10, low=0.0))  # fmt: skip
         if terminal_weights is None:
@@ -1318,8 +1332,9 @@ class MPPIBatch(_MPPIBase):
         :meth:`MPPIController.command`), reported by ``info.all_infeasible`` and warned about once.
         """
         E = self.n_envs
-        x = np.asarray(states, dtype=np.float64)
-        if x.shape != (E, 13) or not np.isfinite(x).all():  # the slow path explains what is wrong
+        numeric = isinstance(states, np.ndarray) and states.dtype.kind in "fiu"
+        x = np.asarray(states, dtype=np.float64) if numeric else None
+        if x is None or x.shape != (E, 13) or not np.isfinite(x).all():  # the slow path explains what is wrong
             x = checks.finite_array("states", states, 13)
             if x.shape[0] != E:
                 raise ValueError(f"states must have shape ({E}, 13), one row per environment; got {np.shape(states)}")

@@ -158,13 +158,27 @@ def run_batch(
         progress: optional ``callback(step, total)``, once per control step of the batch.
 
     Bad input (no scenarios, sequences of the wrong length, MPPI environments of different K, T or
-    dt, different control periods) raises ValueError/TypeError naming the parameter before anything
-    is allocated or launched.
+    dt, different control periods, result arrays larger than the free memory) raises
+    ValueError/TypeError naming the parameter before anything is allocated or launched.
+
+    One failed run loses no others: an environment whose plant runs away (the
+    :class:`~warp_mppi.sim.PhysicsError` text) or whose measurement fault (or PID) raises stops
+    there, and its :class:`Result` has ``error`` set (one line) and the time series and metrics of
+    the steps before the failure; the other environments run to their end.
     """
-    scenarios = list(scenarios) if not isinstance(scenarios, Scenario) else [scenarios]
+    if isinstance(scenarios, (str, bytes)):
+        raise TypeError(f"scenarios must be a Scenario or a sequence of them, got the string {scenarios!r} "
+                        "(build one with warp_mppi.experiments.get_scenario)")  # fmt: skip
+    try:
+        scenarios = list(scenarios) if not isinstance(scenarios, Scenario) else [scenarios]
+    except TypeError:
+        raise TypeError(f"scenarios must be a Scenario or a sequence of them, got {type(scenarios).__name__}") from None
     E = len(scenarios)
     if E == 0:
         raise ValueError("scenarios must hold at least one Scenario (E = 0 environments)")
+    for i, sc in enumerate(scenarios):
+        if not isinstance(sc, Scenario):
+            raise TypeError(f"scenarios[{i}] must be a Scenario, got {type(sc).__name__}")
     names = _per_env("controllers", controllers, E, lambda v: isinstance(v, str))
     configs = _per_env("configs", configs, E, lambda v: v is None or isinstance(v, MPPIConfig))
     noise = _per_env("state_noise", state_noise, E, _is_vector)
@@ -178,6 +192,8 @@ def run_batch(
     for i, f in enumerate(faults):
         if f is not None and not callable(f):
             raise TypeError(f"measurement_faults[{i}] must be callable or None")
+    steps = max(int(round(sc.duration / sc.control_period)) for sc in scenarios)
+    checks.memory(f"run_batch result arrays ({E} environments x {steps} steps)", E * result_bytes(steps), "cpu")
     return _BatchRun(scenarios, names, configs, noise, seeds, faults, device, gains).run(progress)
 
 
@@ -250,8 +266,18 @@ class _BatchRun:
         faulty = [i for i in range(E) if self.faults[i] is not None]
         mppi = np.array(self.mppi, dtype=int)
         u = np.zeros((E, 6))
+        failed: dict[int, tuple[int, str]] = {}  # environment -> (steps it completed, why it stopped)
+        alive = np.ones(E, dtype=bool)
+
+        def fail(i: int, k: int, why: str) -> None:
+            if i not in failed:
+                failed[i] = (k, why.splitlines()[0] if why else "failed")
+                alive[i] = False
+
         for k in range(total):
-            active = k < steps
+            if not alive.any():
+                break
+            active = (k < steps) & alive
             dirty = set()
             for i, schedule in pushes.items():
                 while schedule and schedule[0][0] <= k * period + 1e-9:
@@ -269,22 +295,39 @@ class _BatchRun:
             for i, rng in self.rngs.items():
                 measured[i] = x[i] + rng.normal(size=13) * self.noise[i]
             for i in faulty:
-                measured[i] = self.faults[i](k, measured[i])
+                if alive[i]:
+                    try:
+                        measured[i] = self.faults[i](k, measured[i])
+                    except Exception as exc:  # noqa: BLE001 - one broken fault ends its own run only
+                        fail(i, k, f"measurement fault at step {k} raised {type(exc).__name__}: {exc}")
+            measured[~alive] = last_good[~alive]
             good = np.isfinite(measured).all(axis=1)
             last_good[good] = measured[good]
             invalid += ~good & active
             measured[~good] = last_good[~good]  # a corrupt measurement: the controller sees the last good one
-            if self.batch is not None:
+            if self.batch is not None and alive[mppi].any():
                 t0 = time.perf_counter()
-                u[mppi] = self.batch.command(measured[mppi])
+                try:
+                    u[mppi] = self.batch.command(measured[mppi])
+                except Exception as exc:  # noqa: BLE001 - the MPPI runs end, the others go on
+                    for i in mppi[alive[mppi]]:
+                        fail(int(i), k, f"MPPI command at step {k} raised {type(exc).__name__}: {exc}")
                 compute[mppi, k] = (time.perf_counter() - t0) * 1e3
             for i, pid in self.pids.items():
-                t0 = time.perf_counter()
-                u[i] = pid.command(measured[i])
-                compute[i, k] = (time.perf_counter() - t0) * 1e3
+                if alive[i]:
+                    t0 = time.perf_counter()
+                    try:
+                        u[i] = pid.command(measured[i])
+                    except Exception as exc:  # noqa: BLE001
+                        fail(i, k, f"{self.names[i]} command at step {k} raised {type(exc).__name__}: {exc}")
+                    compute[i, k] = (time.perf_counter() - t0) * 1e3
+            u[~alive] = 0.0
             for g, (rows, _, sim) in enumerate(self.groups):
-                x[rows] = sim.step(u[rows], period)
+                x[rows] = sim.step(u[rows], period, check=False)  # each environment is checked below
                 thrusts[g][:, k] = sim.thrusts
+                live = [r for r, i in enumerate(rows) if alive[i]]
+                for r, why in sim.state_problems(live).items():
+                    fail(rows[r], k, why)
             states[:, k + 1], commands[:, k], goal_index[:, k] = x, u, wp_i
             if self.batch is not None:
                 info = self.batch.info
@@ -294,34 +337,56 @@ class _BatchRun:
                 progress(k + 1, total)
         results = []
         for i, sc in enumerate(scenarios):
-            n = int(steps[i])
+            n, error = failed.get(i, (int(steps[i]), None))
             g, r = where[i]
             limits = self.batch.action_limits if i in self.slot else self.pids[i].action_limits
-            results.append(make_result(
+            result = make_result(
                 sc, self.groups[g][1], self.names[i], limits, states=states[i, : n + 1].copy(),
                 commands=commands[i, :n].copy(), thrusts=thrusts[g][r, :n].copy(), cost=cost[i, :n].copy(),
                 ess=ess[i, :n].copy(), compute_ms=compute[i, :n].copy(), goal_index=goal_index[i, :n].copy(),
                 invalid=int(invalid[i]), infeasible=int(infeasible[i]),
-            ))  # fmt: skip
+            )  # fmt: skip
+            result.error = error
+            results.append(result)
         return results
 
 
 # -- studies ---------------------------------------------------------------------------------------
 
 
+def result_bytes(steps: int, thrusters: int = 16) -> int:
+    """Host memory (bytes) of the time series of one environment of ``steps`` control steps: states,
+    commands, thrusts (up to 16 thrusters), cost, ESS, compute time and waypoint, in float64."""
+    return 8 * (13 * (steps + 1) + (6 + thrusters + 4) * steps)
+
+
 def case_bytes(case: Case) -> int:
-    """Device memory (bytes) of one environment of ``case`` in a batch."""
+    """Device memory (bytes) of one environment of ``case`` in a batch (plant and controller)."""
     if case.controller != "mppi":
         return PLANT_BYTES
     return PLANT_BYTES + bytes_per_env(case.config or _default_config(case.scenario))
 
 
+def case_result_bytes(case: Case) -> int:
+    """Host memory (bytes) of the result arrays of one environment of ``case`` (:func:`result_bytes`)."""
+    sc = case.scenario
+    return result_bytes(int(round(sc.duration / sc.control_period)))
+
+
 def fit_batch_size(cases: Sequence[Case], device="cpu", *, fraction: float = MEMORY_FRACTION) -> int:
-    """How many environments like the largest of ``cases`` fit in ``fraction`` of the free memory of
-    ``device`` (at least 1, at most :data:`MAX_BATCH`)."""
+    """How many environments like the largest of ``cases`` fit in ``fraction`` of the free memory:
+    of ``device`` for the plants and controllers, of the host for the result arrays (both on the
+    CPU); at least 1, at most :data:`MAX_BATCH`."""
     per_env = max((case_bytes(c) for c in cases), default=PLANT_BYTES)
-    free = free_memory(resolve_device(device))
-    return int(max(1, min(MAX_BATCH, fraction * free // per_env)))
+    per_result = max((case_result_bytes(c) for c in cases), default=0)
+    dev = resolve_device(device)
+    free = free_memory(dev)
+    if dev.is_cuda:
+        host = free_memory(resolve_device("cpu"))
+        size = min(fraction * free // per_env, fraction * host // max(per_result, 1))
+    else:
+        size = fraction * free // (per_env + per_result)
+    return int(max(1, min(MAX_BATCH, size)))
 
 
 def _shared_key(case: Case) -> tuple:

@@ -31,6 +31,15 @@ def _run_task(cases: list[Case], device: str) -> list[Result]:
     return run_cases(cases, device=device)
 
 
+def task_error(exc: BaseException) -> str:
+    """One line for a failed Ray task: the exception raised inside it (``RayTaskError.cause``), else
+    Ray's own (a worker that died after its retries, a lost object)."""
+    cause = getattr(exc, "cause", None)
+    inner = cause if isinstance(cause, BaseException) else exc
+    lines = str(inner).strip().splitlines()
+    return f"{type(inner).__name__}: {lines[0]}" if lines else type(inner).__name__
+
+
 def connect(address: str):
     """The ``ray`` module, connected to ``address`` ("auto": the cluster this machine belongs to;
     "ray://host:10001": a remote cluster through Ray Client) unless Ray is already initialised."""
@@ -61,6 +70,10 @@ def run_on_ray(
     GPU of the cluster for a CUDA ``device``, per CPU otherwise), one task each, with
     ``num_gpus=1`` (CUDA) or ``num_cpus=1``. ``progress(done, batches, runs)`` is called as each
     batch comes back.
+
+    A task that fails (it raises, or its worker dies after Ray's retries) loses no other task's
+    results: each of its cases gets a :meth:`Result.failed` whose ``error`` names the case and the
+    reason (the exception's own message, such as a ``PhysicsError``'s, not Ray's wrapper).
     """
     ray = connect(address)
     cases = list(cases)
@@ -74,7 +87,12 @@ def run_on_ray(
     while pending:
         ready, _ = ray.wait(list(pending), num_returns=1)
         rows = pending.pop(ready[0])
-        for i, r in zip(rows, ray.get(ready[0])):
+        try:
+            got = ray.get(ready[0])
+        except Exception as exc:  # noqa: BLE001 - a failed task: its cases are reported, the others kept
+            why = task_error(exc)
+            got = [Result.failed(cases[i].scenario, cases[i].controller, f"Ray task failed: {why}") for i in rows]
+        for i, r in zip(rows, got):
             results[i] = r
         done += 1
         if progress is not None:

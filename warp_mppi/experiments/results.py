@@ -22,12 +22,15 @@ class Result:
         thrusts: (N, n_thrusters) thrust at the end of each step (N); cost: (N,) min rollout cost (NaN for
         PIDs); ess: (N,) effective sample size (NaN for PIDs); compute_ms: (N,) time per command;
         goal_index: (N,) active waypoint; metrics: dict (see :func:`compute_metrics`).
+        error: None, or one line saying why the run stopped early (a batched run whose plant ran
+            away or whose measurement fault raised; :func:`~warp_mppi.experiments.run_batch`): the
+            time series and metrics then cover the steps before the failure.
     """
 
     scenario: str
     controller: str
     vehicle: str
-    buoyancy: str
+    buoyancy: str | None
     time: np.ndarray
     states: np.ndarray
     commands: np.ndarray
@@ -37,12 +40,23 @@ class Result:
     compute_ms: np.ndarray
     goal_index: np.ndarray
     metrics: dict
+    error: str | None = None
+
+    @classmethod
+    def failed(cls, scenario, controller: str, error: str, thrusters: int = 0) -> Result:
+        """The result of a run that produced nothing (its task failed): empty time series, no
+        metrics, ``error`` set; ``scenario`` is the :class:`~warp_mppi.experiments.Scenario`."""
+        empty = lambda *shape: np.zeros((0, *shape))  # noqa: E731
+        return cls(scenario=scenario.name, controller=controller, vehicle=str(scenario.vehicle),
+                   buoyancy=scenario.buoyancy, time=empty(), states=empty(13), commands=empty(6),
+                   thrusts=empty(thrusters), cost=empty(), ess=empty(), compute_ms=empty(),
+                   goal_index=np.zeros(0, dtype=int), metrics={}, error=error)  # fmt: skip
 
     def metrics_json(self) -> str:
         """The labels and metrics as standard JSON text (no NaN or Infinity: a value that does not
         exist, such as the clearance without obstacles, is null)."""
         meta = {"scenario": self.scenario, "controller": self.controller, "vehicle": self.vehicle,
-                "buoyancy": self.buoyancy}  # fmt: skip
+                "buoyancy": self.buoyancy, **({"error": self.error} if self.error is not None else {})}  # fmt: skip
         return files.strict_json({**meta, "metrics": self.metrics})
 
     def csv_text(self) -> str:
@@ -72,7 +86,7 @@ class Result:
         """
         d = pathlib.Path(directory)
         d.mkdir(parents=True, exist_ok=True)
-        stem = stem or f"{self.scenario}_{self.buoyancy}_{self.controller}"
+        stem = stem or f"{self.scenario}_{self.buoyancy or 'as-written'}_{self.controller}"
         paths = [files.check_path(d / f"{stem}.csv"), files.check_path(d / f"{stem}.json")]
         for p in paths:
             if p.exists() and not overwrite:

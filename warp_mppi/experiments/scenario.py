@@ -7,9 +7,8 @@ import json
 import pathlib
 
 import numpy as np
-import yaml
 
-from .. import checks, vehicles
+from .. import checks, files, vehicles
 from ..obstacles import Cylinder, check_obstacles
 from ..obstacles import from_dict as obstacle_from_dict
 from ..reference import Path, Trajectory, end_state, path_from_dict, trajectory_from_dict
@@ -40,7 +39,8 @@ class Scenario:
         vehicle: the vehicle, a built-in name (``warp-mppi list``) or a vehicle YAML file; the plant is its
             "plant" variant, MPPI's prediction model its "controller" variant.
         buoyancy: plant buoyancy variant, one the vehicle file defines (RexROV2: "neutral",
-            "negative", "positive", "stock").
+            "negative", "positive", "stock"); None: the file's ``default_buoyancy``, else its first
+            variant (the name is filled in), else None (a file without variants, as written).
         obstacles: Cylinder / Sphere obstacles.
         duration: simulated time (s): a whole number of control periods, 1 ... 1e6 of them.
         control_period: seconds between commands (0 < period <= 10 s), a whole number of physics_dt.
@@ -60,7 +60,7 @@ class Scenario:
     waypoints: tuple = ()
     start: np.ndarray = dataclasses.field(default_factory=lambda: make_state(START))
     vehicle: str = "rexrov2"
-    buoyancy: str = "neutral"
+    buoyancy: str | None = None
     obstacles: tuple = ()
     duration: float = 60.0
     control_period: float = 0.1
@@ -95,6 +95,8 @@ class Scenario:
         set_("waypoints", wps)
         set_("start", checks.state(self.start, name="start"))
         plant = self.plant_vehicle()  # checks the vehicle and the buoyancy name
+        if self.buoyancy is None and plant.buoyancy != "custom":  # the variant the file's default picked
+            set_("buoyancy", plant.buoyancy)
         set_("obstacles", check_obstacles(self.obstacles))
         duration = checks.positive("duration", self.duration)
         period = checks.number("control_period (s)", self.control_period, low=0.0, high=MAX_CONTROL_PERIOD, strict=True)
@@ -264,8 +266,8 @@ _MISSION_KEYS = ("waypoints", "path", "trajectory")  # a file holds exactly one
 
 _FILE_STRINGS = {"name", "vehicle", "buoyancy", "description"}  # every other value is a number or a list of them
 _FILE_NULLABLE = {"current", "thruster_health"}
-MAX_FILE_BYTES = 16 << 20
 MAX_FILE_ENTRIES = 1_000_000
+MAX_FILE_INT = 10**18  # integers beyond this are refused by magnitude (no float overflow later)
 
 
 def _check_file_values(data: dict, p: pathlib.Path) -> None:
@@ -294,6 +296,9 @@ def _check_file_values(data: dict, p: pathlib.Path) -> None:
         elif where in _FILE_STRINGS:
             raise ValueError(f"scenario file {p}: {where} must be a string, got {v!r}")
         elif isinstance(v, (int, float)):
+            if isinstance(v, int) and abs(v) > MAX_FILE_INT:
+                raise ValueError(f"scenario file {p}: {where} must be a finite number, got an integer of "
+                                 f"{len(str(abs(v)))} digits")  # fmt: skip
             if not np.isfinite(v):
                 raise ValueError(f"scenario file {p}: {where} must be a finite number, got {v!r}")
         elif isinstance(v, list):
@@ -320,24 +325,10 @@ def _file_goal(value, where: str) -> np.ndarray:
 
 def _read_mapping(p: pathlib.Path, kind: str) -> dict:
     """The mapping in the JSON or YAML file ``p`` (ValueError naming the file as ``kind``): a regular
-    UTF-8 file of at most 16 MiB holding a mapping with string keys."""
-    try:
-        if not p.is_file():
-            why = "it is not a regular file" if p.exists() else "No such file or directory"
-            raise ValueError(f"{kind} {p} cannot be read: {why}")
-        if p.stat().st_size > MAX_FILE_BYTES:
-            raise ValueError(f"{kind} {p} is larger than {MAX_FILE_BYTES >> 20} MiB")
-        text = p.read_bytes().decode("utf-8")
-    except OSError as exc:
-        raise ValueError(f"{kind} {p} cannot be read: {exc.strerror}") from None
-    except UnicodeDecodeError as exc:
-        raise ValueError(f"{kind} {p} is not UTF-8 text: {exc.reason} at byte {exc.start}") from None
-    try:
-        data = json.loads(text) if p.suffix == ".json" else yaml.safe_load(text)
-    except (json.JSONDecodeError, yaml.YAMLError) as exc:
-        raise ValueError(f"{kind} {p} is not valid {'JSON' if p.suffix == '.json' else 'YAML'}: {exc}") from None
-    except RecursionError:
-        raise ValueError(f"{kind} {p} is nested too deeply") from None
+    UTF-8 file of at most 16 MiB (:func:`warp_mppi.files.read_input`: never a device or a FIFO),
+    nesting and YAML aliases bounded and no duplicate keys (:func:`~warp_mppi.files.parse_data`),
+    holding a mapping with string keys."""
+    data = files.parse_data(files.read_input(p, kind), p, kind)
     if not isinstance(data, dict):
         raise ValueError(f"{kind} {p} must hold a mapping (a JSON object)")
     if not all(isinstance(k, str) for k in data):
@@ -407,7 +398,7 @@ def load_scenario(path) -> Scenario:
         obstacle_from_dict(o, f"scenario file {p}: obstacles[{i}]") for i, o in enumerate(data.get("obstacles", []))
     )
     vehicle = data.get("vehicle")
-    if isinstance(vehicle, str) and vehicle not in vehicles.builtin_vehicles() and not pathlib.Path(vehicle).is_absolute():
+    if isinstance(vehicle, str) and not vehicles.is_builtin(vehicle) and not pathlib.Path(vehicle).is_absolute():
         fields["vehicle"] = str(p.parent / vehicle)
     try:
         return Scenario(**fields)

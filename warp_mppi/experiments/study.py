@@ -122,7 +122,7 @@ def input_files(scenario_name=None, vehicle=None) -> dict[str, object]:
     found = {}
     if scenario_name is not None and str(scenario_name).endswith(SCENARIO_SUFFIXES):
         found["scenario file"] = scenario_name
-    if vehicle is not None and str(vehicle) not in vehicles.builtin_vehicles():
+    if vehicle is not None and not vehicles.is_builtin(str(vehicle)):
         found["vehicle file"] = vehicle
     return found
 

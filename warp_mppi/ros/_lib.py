@@ -4,25 +4,26 @@ library touches this file only.
 
 from __future__ import annotations
 
-import json
 import pathlib
 
 import numpy as np
-import yaml
 
+from warp_mppi import checks, files
 from warp_mppi.control import MPPIConfig, MPPIController
 from warp_mppi.control.mppi import PRESETS
 from warp_mppi.experiments import get_scenario
 from warp_mppi.obstacles import Cylinder, Sphere
 from warp_mppi.reference import Path as ReferencePath
-from warp_mppi.sim import Simulator
+from warp_mppi.sim import PhysicsError, Simulator
 from warp_mppi.state import make_goal
 from warp_mppi.vehicles import load as _load
 
 __all__ = [
     "Cylinder",
     "MPPIConfig",
+    "MAX_WRENCH",
     "MPPIController",
+    "PhysicsError",
     "ReferencePath",
     "Simulator",
     "Sphere",
@@ -33,7 +34,18 @@ __all__ = [
     "make_config",
     "make_goal",
     "preset_names",
+    "state_range_error",
 ]  # fmt: skip
+
+
+def state_range_error(x: np.ndarray) -> str | None:
+    """What is outside the library's physical ranges in a finite state (13,) (positions, speeds,
+    rates), or None."""
+    return checks.state_range_error(np.asarray(x, dtype=np.float64).reshape(1, 13))
+
+
+MAX_POSITION = checks.MAX_POSITION
+MAX_WRENCH = checks.MAX_WRENCH
 
 
 def load_vehicle(name: str, variant: str, buoyancy: str | None = None, *, payload_kg: float = 0.0,
@@ -68,12 +80,23 @@ def disturbance_of(controller) -> np.ndarray:
     return a
 
 
+MAX_OBSTACLES = 4096  # entries of an obstacles file (MPPIConfig.max_obstacles is at most this)
+
+
 def _obstacle(entry, where: str):
     if not isinstance(entry, dict) or entry.get("type") not in ("cylinder", "sphere"):
         raise ValueError(f"{where} must be a mapping with type 'cylinder' or 'sphere', got {entry!r}")
     keys = {"cylinder": {"type", "p1", "p2", "radius"}, "sphere": {"type", "center", "radius"}}[entry["type"]]
     if set(entry) != keys:
         raise ValueError(f"{where} ({entry['type']}) needs exactly the keys {sorted(keys)}, got {sorted(entry)}")
+    for key in sorted(keys - {"type"}):
+        value = entry[key]
+        items = value if isinstance(value, list) else [value]
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in items):
+            raise ValueError(f"{where}.{key} must be {'a list of 3 numbers' if key != 'radius' else 'a number'} "
+                             f"(m), got {value!r}")  # fmt: skip
+        if any(abs(v) > MAX_POSITION for v in items):
+            raise ValueError(f"{where}.{key} must lie within +-{MAX_POSITION:g} m, got {value!r}")
     try:
         if entry["type"] == "cylinder":
             return Cylinder(entry["p1"], entry["p2"], entry["radius"])
@@ -85,21 +108,16 @@ def _obstacle(entry, where: str):
 def load_obstacles(path) -> tuple:
     """Obstacles from a JSON or YAML file: a list of ``{type: cylinder, p1, p2, radius}`` /
     ``{type: sphere, center, radius}`` entries, or a mapping (a scenario file) with such a list under
-    ``obstacles``. Errors name the file and the entry."""
+    ``obstacles``. The limits of scenario files apply (a regular file of at most 16 MiB, nesting and
+    YAML aliases bounded, no duplicate keys, at most :data:`MAX_OBSTACLES` entries), and coordinates
+    are numbers within +-1e5 m (never strings or booleans). Errors name the file and the entry."""
     p = pathlib.Path(path)
-    try:
-        text = p.read_text()
-    except OSError as exc:
-        raise ValueError(f"obstacles file {p} cannot be read: {exc.strerror}") from None
-    try:
-        if p.suffix.lower() in (".yaml", ".yml"):
-            data = yaml.safe_load(text)
-        else:
-            data = json.loads(text)
-    except (ValueError, yaml.YAMLError) as exc:  # json.JSONDecodeError is a ValueError
-        raise ValueError(f"obstacles file {p} cannot be parsed: {exc}") from None
+    data = files.parse_data(files.read_input(p, "obstacles file"), p, "obstacles file",
+                            yaml_format=p.suffix.lower() in (".yaml", ".yml"))  # fmt: skip
     if isinstance(data, dict):
         data = data.get("obstacles", [])
     if not isinstance(data, list):
         raise ValueError(f"obstacles file {p} must hold a list of obstacles or a mapping with 'obstacles'")
-    return tuple(_obstacle(o, f"{p}: obstacles[{i}]") for i, o in enumerate(data))
+    if len(data) > MAX_OBSTACLES:
+        raise ValueError(f"obstacles file {p} holds {len(data)} obstacles, more than {MAX_OBSTACLES}")
+    return tuple(_obstacle(o, f"obstacles file {p}: obstacles[{i}]") for i, o in enumerate(data))

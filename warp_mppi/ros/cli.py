@@ -5,13 +5,16 @@
     warp-mppi-ros demo [--scenario forward] [--duration S] [--rate-factor X] [--lockstep S] [--samples K] ...
     warp-mppi-ros latency [--samples 2000] [--count 300] [--device cpu]
 
-Bad parameters print one line naming the parameter and exit with status 2. Ctrl-C (SIGINT) or SIGTERM
-stops a node; the controller publishes a last zero wrench first.
+Bad parameters print one line naming the parameter and exit with status 2. Only a signal stops a
+node: SIGINT, SIGTERM, SIGHUP, SIGUSR1, SIGUSR2 or SIGALRM (the signals of
+:data:`warp_mppi.files.SIGNALS`); the controller then publishes a last zero wrench. An exception out
+of the executor (rclpy's own, as the callbacks catch theirs) is logged and the node spins on.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import signal
 import sys
@@ -26,6 +29,30 @@ def _split(argv: list[str]) -> tuple[list[str], list[str]]:
     return argv, []
 
 
+def _number(kind: type, low: float, high: float, *, strict: bool = False):
+    """An argparse type: ``kind`` (int or float), finite, in [low, high] ((low, high] with ``strict``)."""
+    what = f"{'an integer' if kind is int else 'a finite number'} {'>' if strict else '>='} {kind(low)} and <= {kind(high)}"
+
+    def parse(text: str):
+        try:
+            v = kind(text)
+        except (ValueError, OverflowError):
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+        if not math.isfinite(v) or not (v > low if strict else v >= low) or v > high:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text}")
+        return v
+
+    return parse
+
+
+_DURATION = _number(float, 0.0, 1e6, strict=True)  # s
+_RATE_FACTOR = _number(float, 0.0, 1e3)  # 0 = as fast as possible
+_LOCKSTEP = _number(float, 0.0, 1e3)  # s, 0 = off
+_SAMPLES = _number(int, 1, 1 << 22)
+_HORIZON = _number(int, 1, 4096)
+_COUNT = _number(int, 1, 1_000_000)
+
+
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="warp-mppi-ros", description="warp_mppi ROS 2 nodes")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -34,23 +61,24 @@ def _parser() -> argparse.ArgumentParser:
     s = sub.add_parser("sim", help="the plant simulator node, publishing /clock and odometry")
     s.add_argument("--params-file", help="ROS parameter YAML file")
     s.add_argument("--scenario", help="scenario name or JSON file (parameter scenario)")
-    s.add_argument("--rate-factor", type=float, help="simulated seconds per wall second, 0 = as fast as possible")
-    s.add_argument("--lockstep", type=float, metavar="S", help="wait for the command every S simulated seconds")
+    s.add_argument("--rate-factor", type=_RATE_FACTOR, help="simulated seconds per wall second, 0 = as fast as possible")
+    s.add_argument("--lockstep", type=_LOCKSTEP, metavar="S", help="wait for the command every S simulated seconds")
     d = sub.add_parser("demo", help="simulator + controller in one process, sending the scenario's goals")
     d.add_argument("--params-file", help="ROS parameter YAML file (sections warp_mppi_controller, warp_mppi_sim)")
     d.add_argument("--scenario", default="forward", help="scenario name or JSON file (default forward)")
-    d.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
-    d.add_argument("--rate-factor", type=float, default=1.0, help="simulated seconds per wall second (0 = max)")
-    d.add_argument("--lockstep", type=float, default=0.0, metavar="S", help="deterministic lockstep period (s)")
-    d.add_argument("--samples", type=int, help="MPPI samples K")
-    d.add_argument("--horizon", type=int, help="MPPI horizon T")
+    d.add_argument("--duration", type=_DURATION, help="simulated seconds (default: the scenario's)")
+    d.add_argument("--rate-factor", type=_RATE_FACTOR, default=1.0, help="simulated seconds per wall second (0 = max)")
+    d.add_argument("--lockstep", type=_LOCKSTEP, default=0.0, metavar="S", help="deterministic lockstep period (s)")
+    d.add_argument("--samples", type=_SAMPLES, help="MPPI samples K")
+    d.add_argument("--horizon", type=_HORIZON, help="MPPI horizon T")
     d.add_argument("--device", default="cpu", help="Warp device of the controller")
     lt = sub.add_parser("latency", help="odometry-in to wrench-out latency of a controller process")
-    lt.add_argument("--samples", type=int, default=2000)
-    lt.add_argument("--horizon", type=int, default=25)
+    lt.add_argument("--samples", type=_SAMPLES, default=2000)
+    lt.add_argument("--horizon", type=_HORIZON, default=25)
     lt.add_argument("--device", default="cpu")
-    lt.add_argument("--count", type=int, default=300, help="odometry messages to time")
-    lt.add_argument("--json", help="write the numbers to this file")
+    lt.add_argument("--count", type=_COUNT, default=300, help="odometry messages to time (1 ... 1e6)")
+    lt.add_argument("--json", help="write the numbers to this file (checked and claimed before measuring)")
+    lt.add_argument("--force", action="store_true", help="replace an existing --json file")
     return ap
 
 
@@ -60,15 +88,18 @@ def _fail(command: str, exc: Exception) -> int:
 
 
 class _Stop:
-    """SIGINT / SIGTERM set a flag that the spin loop checks (the context stays up for the last publish)."""
+    """The signals of :data:`warp_mppi.files.SIGNALS` set a flag that the spin loop checks (the
+    context stays up for the last publish)."""
 
     def __init__(self):
         self.event = threading.Event()
         self._old = {}
 
     def __enter__(self):
+        from warp_mppi.files import SIGNALS
+
         if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
+            for sig in SIGNALS:
                 self._old[sig] = signal.signal(sig, lambda *_: self.event.set())
         return self
 
@@ -127,18 +158,28 @@ def _run_node(command: str, args, rest: list[str]) -> int:
             return _fail(command, exc)
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
-        with _Stop() as stop:
-            while not stop.event.is_set() and context.ok():
-                executor.spin_once(timeout_sec=0.1)
-        if command == "controller":
-            node.publish_zero_and_flush()
-            node.get_logger().info("stopped: last zero wrench published")
+        try:
+            with _Stop() as stop:
+                while not stop.event.is_set() and context.ok():
+                    _spin_once(executor, node)
+        finally:
+            if command == "controller" and context.ok():
+                node.publish_zero_and_flush()
+                node.get_logger().info("stopped: last zero wrench published")
         executor.shutdown()
         return 0
     finally:
         if node is not None:
             node.destroy_node()
         context.try_shutdown()
+
+
+def _spin_once(executor, node, timeout_sec: float = 0.1) -> None:
+    """One spin; an exception out of rclpy is logged (throttled) and the loop goes on."""
+    try:
+        executor.spin_once(timeout_sec=timeout_sec)
+    except Exception as exc:  # noqa: BLE001 - only a signal ends a node
+        node.get_logger().error(f"{type(exc).__name__} in the executor: {exc}", throttle_duration_sec=5.0)
 
 
 def _demo(args, rest: list[str]) -> int:
@@ -217,8 +258,8 @@ def _demo(args, rest: list[str]) -> int:
         for n in nodes:
             executor.add_node(n)
         with _Stop() as stop:
-            while not stop.event.is_set() and context.ok() and sim.time_ns < duration * 1e9:
-                executor.spin_once(timeout_sec=0.1)
+            while not stop.event.is_set() and context.ok() and sim.time_ns < duration * 1e9 and sim.failure is None:
+                _spin_once(executor, ctl)
         ctl.publish_zero_and_flush()
         x, g = sim.state, scenario.waypoints[-1]
         print(f"done at t = {sim.time_ns / 1e9:.1f} s: distance to the last goal {np.linalg.norm(x[:3] - g[:3]):.3f} m, "

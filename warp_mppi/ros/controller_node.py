@@ -25,6 +25,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 from visualization_msgs.msg import MarkerArray
 
+from . import guard
 from . import messages as msgs
 from . import params as prm
 from ._lib import (
@@ -41,7 +42,13 @@ class ControllerNode(prm.ParameterNode):
     for a bad parameter, before any Warp buffer is allocated.
 
     Attributes for inspection: ``controller`` (the :class:`MPPIController`), ``mode`` (a status code),
-    ``warnings`` (safety and refusal messages sent to the ROS logger), ``commands`` (count).
+    ``warnings`` (the last safety and refusal messages, at most :data:`~warp_mppi.ros.guard.RECENT`),
+    ``warning_counts`` (per kind), ``callback_errors`` (exceptions caught at a callback boundary, each
+    answered by a zero wrench), ``commands`` (count).
+
+    No message ends the node: a bad one is refused with a throttled warning (at most one log line per
+    kind every few seconds) and answered by a zero wrench while the input stays bad; an exception
+    inside a callback is caught at its boundary (:func:`~warp_mppi.ros.guard.boundary`).
     """
 
     def __init__(self, node_name: str = "warp_mppi_controller", **kwargs):
@@ -51,6 +58,9 @@ class ControllerNode(prm.ParameterNode):
 
     def _setup(self) -> None:
         p = self.params = prm.read(self, prm.CONTROLLER, strict=self._strict)
+        self._log = guard.WarningLog(self.get_logger())  # first: start-up warnings (a goal in an obstacle) use it
+        self.warnings = self._log.recent
+        self.warning_counts = self._log.counts
         if p.preset not in preset_names():
             raise prm.ParameterError("preset", f"must be one of {', '.join(preset_names())}; got {p.preset!r}")
         self._ned = p.frame_convention == "ned_frd"
@@ -98,7 +108,9 @@ class ControllerNode(prm.ParameterNode):
         self._has_goal = goal is not None
         self._obstacle_key = msgs.obstacle_key(obstacles)
         self.mode = msgs.MODE_IDLE
-        self.warnings: list[str] = []
+        self.callback_errors = 0
+        self.refused_messages = 0  # odometry, goals and obstacle lists refused
+        self._obstacle_fault: str | None = None  # an obstacle list refused: zero until a valid one
         self.commands = 0
         self.odometry_count = 0
         self._fault: str | None = None
@@ -137,13 +149,19 @@ class ControllerNode(prm.ParameterNode):
 
     # -- helpers ---------------------------------------------------------------------------------
 
-    def _warn(self, text: str) -> None:
-        self.warnings.append(text)
-        self.get_logger().warning(text)
+    def _warn(self, text: str, kind: str = "node") -> None:
+        self._log.warn(kind, text)
 
     def _forward(self, caught) -> None:
         for w in caught:
-            self._warn(str(w.message))
+            self._warn(str(w.message), "library")
+
+    def _on_callback_error(self, kind: str, exc: Exception) -> None:
+        """An exception escaped a callback: count it, warn (throttled), zero wrench until valid odometry."""
+        self.callback_errors += 1
+        self._warn(f"{type(exc).__name__} in the {kind} callback: {exc}; publishing a zero wrench", f"error:{kind}")
+        self._fault = "error"
+        self._publish_zero(self._now(), msgs.MODE_INVALID)
 
     def _now(self) -> int:
         return self.get_clock().now().nanoseconds
@@ -151,7 +169,7 @@ class ControllerNode(prm.ParameterNode):
     def _enter_fault(self, kind: str, why: str) -> None:
         if self._fault is None:
             self._fault = kind
-            self._warn(f"{why}: publishing a zero wrench until valid odometry returns")
+            self._warn(f"{why}: publishing a zero wrench until valid odometry returns", kind)
         self.mode = msgs.MODE_STALE if kind == "stale" else msgs.MODE_INVALID
 
     def _recover(self) -> None:
@@ -181,6 +199,7 @@ class ControllerNode(prm.ParameterNode):
 
     # -- callbacks -------------------------------------------------------------------------------
 
+    @guard.boundary("odometry")
     def _on_odometry(self, msg: Odometry) -> None:
         t_in = time.perf_counter()
         now = self._now()
@@ -196,6 +215,7 @@ class ControllerNode(prm.ParameterNode):
             if self._fault is not None:
                 self._recover()
         else:
+            self.refused_messages += 1
             self._enter_fault("invalid", problem)
         stamp = msgs.stamp_ns(msg.header.stamp) or now
         if stamp == self._last_cmd_stamp and self._last_wrench is not None and problem is None:
@@ -203,7 +223,7 @@ class ControllerNode(prm.ParameterNode):
             return
         if not self._due(stamp):
             return
-        if problem is not None:
+        if problem is not None or self._obstacle_fault is not None:
             self._publish_zero(now, msgs.MODE_INVALID)
             return
         if not self._has_goal:
@@ -245,7 +265,7 @@ class ControllerNode(prm.ParameterNode):
         age = (now - self._last_valid_ns) / 1e9 if self._last_valid_ns is not None else np.inf
         dist = float(np.linalg.norm(x[:3] - self.controller.goal[:3])) if (x is not None and self._has_goal) else np.nan
         values = [self.mode, ess, min_cost, mean_cost, compute_ms, latency_ms, age, *disturbance_of(self.controller),
-                  dist]  # fmt: skip
+                  dist, self.callback_errors, self.refused_messages]  # fmt: skip
         m = Float64MultiArray()
         m.layout.dim.append(MultiArrayDimension(label=",".join(msgs.STATUS_FIELDS), size=len(values), stride=len(values)))
         m.data = [float(v) for v in values]
@@ -262,6 +282,7 @@ class ControllerNode(prm.ParameterNode):
         self._last_cmd_stamp, self._last_wrench = (stamp, w) if stamp is not None else (None, None)
         self._publish_status(now, np.nan, np.nan, np.nan, np.nan, np.nan, None)
 
+    @guard.boundary("watchdog")
     def _watchdog(self) -> None:
         now = self._now()
         since = self._last_valid_ns if self._last_valid_ns is not None else self._start_ns
@@ -275,14 +296,17 @@ class ControllerNode(prm.ParameterNode):
             self._publish_zero(now, msgs.MODE_STALE)
             self._next_due = None
 
+    @guard.boundary("goal")
     def _on_goal(self, msg: PoseStamped) -> None:
         p = self.params
         if msg.header.frame_id != p.world_frame:
-            self._warn(f"goal refused: frame_id {msg.header.frame_id!r} is not world_frame {p.world_frame!r}")
+            self.refused_messages += 1
+            self._warn(f"goal refused: frame_id {msg.header.frame_id!r} is not world_frame {p.world_frame!r}", "goal")
             return
         goal, problem = msgs.pose_to_goal(msg, ned=self._ned)
         if problem is not None:
-            self._warn(f"goal refused: {problem}")
+            self.refused_messages += 1
+            self._warn(f"goal refused: {problem}; the previous goal is kept", "goal")
             return
         ctl = self.controller
         if self._has_goal and ctl.reference is None and np.allclose(goal, ctl.goal, rtol=0.0, atol=1e-9):
@@ -294,10 +318,12 @@ class ControllerNode(prm.ParameterNode):
         self._has_goal = True
         self.get_logger().info(f"goal {np.round(goal[:3], 3).tolist()} q {np.round(goal[3:7], 4).tolist()}")
 
+    @guard.boundary("path")
     def _on_path(self, msg: Path) -> None:
         p = self.params
         if msg.header.frame_id != p.world_frame:
-            self._warn(f"path refused: frame_id {msg.header.frame_id!r} is not world_frame {p.world_frame!r}")
+            self.refused_messages += 1
+            self._warn(f"path refused: frame_id {msg.header.frame_id!r} is not world_frame {p.world_frame!r}", "path")
             return
         points, problem = msgs.path_to_points(msg, ned=self._ned)
         if problem is None:
@@ -306,7 +332,8 @@ class ControllerNode(prm.ParameterNode):
             except ValueError as exc:
                 problem = str(exc)
         if problem is not None:
-            self._warn(f"path refused: {problem}")
+            self.refused_messages += 1
+            self._warn(f"path refused: {problem}", "path")
             return
         current = self.controller.reference
         if isinstance(current, ReferencePath) and np.array_equal(current.points, path.points):
@@ -316,16 +343,30 @@ class ControllerNode(prm.ParameterNode):
             try:
                 self.controller.set_path(path)
             except ValueError as exc:  # more points than the buffer holds
-                self._warn(f"path refused: {exc}")
+                self.refused_messages += 1
+                self._warn(f"path refused: {exc}", "path")
                 return
         self._forward(caught)
         self._has_goal = True
         self.get_logger().info(f"path of {len(points)} points, {path.length:.1f} m at {p.path_speed:g} m/s")
 
+    @guard.boundary("obstacles")
     def _on_obstacles(self, msg: MarkerArray) -> None:
-        obstacles, problems = msgs.markers_to_obstacles(msg, self.params.world_frame, ned=self._ned)
+        obstacles, problems = msgs.markers_to_obstacles(msg, self.params.world_frame, ned=self._ned,
+                                                        limit=self.config.max_obstacles)  # fmt: skip
+        if obstacles is None:  # the world is not known: no command until a usable list comes
+            self.refused_messages += 1
+            self._obstacle_fault = problems[0]
+            self._warn(f"obstacles refused on {self.params.obstacles_topic}: {problems[0]}; publishing a zero "
+                       "wrench until a valid obstacle list arrives", "obstacles")  # fmt: skip
+            self._publish_zero(self._now(), msgs.MODE_INVALID)
+            return
         for text in problems:
-            self._warn(f"obstacle ignored: {text}")
+            self._warn(f"obstacle ignored: {text}", "obstacle")
+        if self._obstacle_fault is not None:
+            self._obstacle_fault = None
+            self._next_due = None
+            self.get_logger().info("a valid obstacle list again: control resumes")
         key = msgs.obstacle_key(obstacles)
         if key == self._obstacle_key:
             return

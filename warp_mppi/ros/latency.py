@@ -8,11 +8,13 @@ the default 10 Hz), waits for the wrench, and reports:
   on loopback both ways (what a vehicle's bus adds on top is not included);
 * in the node: from the odometry callback's entry to the wrench published (the status' latency_ms);
 * the MPPI command alone (the status' compute_ms).
+
+``--json`` is checked and claimed (:class:`warp_mppi.files.Claim`) before anything is measured, and
+written atomically at the end, never over an existing file without ``--force`` (exit 2 otherwise).
 """
 
 from __future__ import annotations
 
-import json
 import os
 import platform
 import subprocess
@@ -41,11 +43,30 @@ def _pct(a) -> dict:
 
 
 def main(args) -> int:
+    from warp_mppi import files
+
+    claim = None
+    if args.json:
+        try:
+            claim = files.Claim(args.json, overwrite=args.force, what="--json file")
+        except (ValueError, FileExistsError) as exc:
+            print(f"warp-mppi-ros latency: error: {exc}", file=sys.stderr)
+            return 2
+    try:
+        return _measure(args, claim)
+    finally:
+        if claim is not None:
+            claim.release()
+
+
+def _measure(args, claim) -> int:
     import rclpy
     from geometry_msgs.msg import WrenchStamped
     from nav_msgs.msg import Odometry
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import Float64MultiArray
+
+    from warp_mppi import files
 
     from . import messages as msgs
     from ._lib import make_goal
@@ -106,9 +127,8 @@ def main(args) -> int:
                            ("command_ms", "MPPIController.command alone")):  # fmt: skip
             r = result[key]
             print(f"  {label}: median {r['median']:.2f} ms, p99 {r['p99']:.2f} ms, max {r['max']:.2f} ms")
-        if args.json:
-            with open(args.json, "w") as fh:
-                json.dump(result, fh, indent=2)
+        if claim is not None:
+            files.write_text(claim.path, files.strict_json(result) + "\n", overwrite=args.force)
         return 0
     finally:
         child.send_signal(2)  # SIGINT: the node publishes its zero wrench and exits

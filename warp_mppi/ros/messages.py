@@ -15,13 +15,16 @@ from nav_msgs.msg import Odometry, Path
 from visualization_msgs.msg import Marker, MarkerArray
 
 from . import frames
-from ._lib import Cylinder, Sphere
+from ._lib import MAX_POSITION, Cylinder, Sphere, state_range_error
+
+MAX_MARKERS = 4096  # markers in one MarkerArray the controller reads at all
+QUATERNION_NORM = (0.5, 2.0)  # norms of an incoming quaternion that are normalised; others are refused
 
 # status (std_msgs/Float64MultiArray) layout; the label of its one dimension lists the names.
 STATUS_FIELDS = (
     "mode", "ess", "min_cost", "mean_cost", "compute_ms", "latency_ms", "odometry_age_s",
     "disturbance_fx", "disturbance_fy", "disturbance_fz", "disturbance_mx", "disturbance_my", "disturbance_mz",
-    "goal_distance_m",
+    "goal_distance_m", "callback_errors", "refused_messages",
 )  # fmt: skip
 MODE_IDLE, MODE_ACTIVE, MODE_STALE, MODE_INVALID = 0.0, 1.0, 2.0, 3.0
 
@@ -34,8 +37,23 @@ def stamp_ns(stamp) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
+def quaternion_problem(q: np.ndarray) -> tuple[float, str | None]:
+    """(norm, problem) of a finite quaternion: None, or why it is refused (zero, or a norm outside
+    :data:`QUATERNION_NORM`: not a rotation written with rounding errors but a broken message)."""
+    big = float(np.max(np.abs(q)))
+    if big < 1e-6:
+        return 0.0, "zero quaternion"
+    n = big * float(np.linalg.norm(q / big))  # no overflow for a norm of 1e200
+    lo, hi = QUATERNION_NORM
+    if not lo <= n <= hi:
+        return n, f"quaternion norm {n:.3g} outside [{lo:g}, {hi:g}]"
+    return n, None
+
+
 def odometry_to_state(msg: Odometry, *, ned: bool = False, twist_in_world: bool = False):
-    """(state (13,), problem) from an Odometry; ``problem`` is None or says why the state is unusable."""
+    """(state (13,), problem) from an Odometry; ``problem`` is None or says why the state is unusable
+    (non-finite, a broken quaternion, or positions, speeds or rates outside the library's physical
+    ranges: docs/reliability.md)."""
     p, o = msg.pose.pose.position, msg.pose.pose.orientation
     v, w = msg.twist.twist.linear, msg.twist.twist.angular
     x = np.array([p.x, p.y, p.z, o.x, o.y, o.z, o.w, v.x, v.y, v.z, w.x, w.y, w.z], dtype=np.float64)
@@ -43,15 +61,16 @@ def odometry_to_state(msg: Odometry, *, ned: bool = False, twist_in_world: bool 
         bad = [name for name, ok in zip(("position", "orientation", "twist"), (
             np.isfinite(x[:3]).all(), np.isfinite(x[3:7]).all(), np.isfinite(x[7:]).all())) if not ok]  # fmt: skip
         return x, f"non-finite {' and '.join(bad)}"
-    qn = float(np.linalg.norm(x[3:7]))
-    if qn < 1e-6:
-        return x, "zero quaternion"
+    qn, problem = quaternion_problem(x[3:7])
+    if problem:
+        return x, problem
     x[3:7] /= qn
     if twist_in_world:  # world-frame twist (in the source's world convention) -> body
         x[7:] = frames.twist_world_to_body(x[3:7], x[7:10], x[10:13])
     if ned:
         x = frames.state_from_ned_frd(x[:3], x[3:7], x[7:])
-    return x, None
+    problem = state_range_error(x)
+    return x, (f"out of range: {problem}" if problem else None)
 
 
 def state_to_odometry(x, stamp: Time, frame: str, child: str) -> Odometry:
@@ -74,9 +93,11 @@ def pose_to_goal(msg: PoseStamped, *, ned: bool = False):
     q = np.array([o.x, o.y, o.z, o.w], dtype=np.float64)
     if not (np.isfinite(pos).all() and np.isfinite(q).all()):
         return None, "non-finite pose"
-    n = float(np.linalg.norm(q))
-    if n < 1e-6:
-        return None, "zero quaternion"
+    if np.any(np.abs(pos) > MAX_POSITION):
+        return None, f"position {pos.tolist()} outside +-{MAX_POSITION:g} m"
+    n, problem = quaternion_problem(q)
+    if problem:
+        return None, problem
     q /= n
     if ned:
         pos, q = frames.flip_world(pos), frames.flip_attitude(q)
@@ -104,9 +125,13 @@ def goal_from_list(values, *, ned: bool = False) -> np.ndarray:
     """A goal state from [x, y, z] or [x, y, z, qx, qy, qz, qw] (ValueError for a zero quaternion)."""
     v = np.asarray(values, dtype=np.float64)
     pos, q = v[:3], (v[3:7] if v.size == 7 else np.array([0.0, 0.0, 0.0, 1.0]))
-    n = float(np.linalg.norm(q))
-    if n < 1e-6:
+    if np.any(np.abs(pos) > MAX_POSITION):
+        raise ValueError(f"position must lie within +-{MAX_POSITION:g} m per axis, got {pos.tolist()}")
+    n, problem = quaternion_problem(q)
+    if problem == "zero quaternion":
         raise ValueError("quaternion must be non-zero")
+    if problem:
+        raise ValueError(f"quaternion must have a norm in [{QUATERNION_NORM[0]:g}, {QUATERNION_NORM[1]:g}], got {n:.3g}")
     q = q / n
     if ned:
         pos, q = frames.flip_world(pos), frames.flip_attitude(q)
@@ -184,11 +209,15 @@ def obstacles_to_markers(obstacles, frame: str, stamp: Time, ns: str = "warp_mpp
     return out
 
 
-def markers_to_obstacles(msg: MarkerArray, frame: str, *, ned: bool = False):
+def markers_to_obstacles(msg: MarkerArray, frame: str, *, ned: bool = False, limit: int | None = None):
     """(obstacles, problems): Cylinder / Sphere from the ADD markers of type CYLINDER and SPHERE in ``frame``
     (a cylinder's axis is the marker's z, its diameter scale.x; a sphere's diameter the largest scale);
-    ``problems`` lists the markers skipped and why."""
+    ``problems`` lists the markers skipped and why. More than ``limit`` obstacles, or more than
+    :data:`MAX_MARKERS` markers (refused before any is read): (None, [the reason]), the whole message
+    refused."""
     obstacles, problems = [], []
+    if len(msg.markers) > MAX_MARKERS:
+        return None, [f"{len(msg.markers)} markers, more than {MAX_MARKERS}"]
     for m in msg.markers:
         if m.action != Marker.ADD:
             continue
@@ -208,6 +237,9 @@ def markers_to_obstacles(msg: MarkerArray, frame: str, *, ned: bool = False):
         if not np.isfinite(vals).all():
             problems.append(f"{where}: non-finite pose or scale")
             continue
+        if np.any(np.abs(c) > MAX_POSITION) or max(s.x, s.y, s.z) > MAX_POSITION or min(s.x, s.y, s.z) < 0.0:
+            problems.append(f"{where}: position beyond +-{MAX_POSITION:g} m or scale outside [0, {MAX_POSITION:g}] m")
+            continue
         try:
             if m.type == Marker.CYLINDER:
                 axis = frames.quat_to_matrix(q / np.linalg.norm(q))[:, 2] * (s.z / 2.0)
@@ -219,6 +251,8 @@ def markers_to_obstacles(msg: MarkerArray, frame: str, *, ned: bool = False):
                 obstacles.append(Sphere(frames.flip_world(c) if ned else c, max(s.x, s.y, s.z) / 2.0))
         except ValueError as exc:
             problems.append(f"{where}: {exc}")
+    if limit is not None and len(obstacles) > limit:
+        return None, [f"{len(obstacles)} obstacles, more than this node keeps ({limit}, MPPIConfig.max_obstacles)"]
     return obstacles, problems
 
 

@@ -119,6 +119,13 @@ def at_least(low, *, strict: bool = False):
     return check
 
 
+def within(low, high):
+    def check(v):
+        return None if low <= v <= high else f"must lie in [{low:g}, {high:g}], got {v!r}"
+
+    return check
+
+
 def one_of(*allowed):
     def check(v):
         return None if v in allowed else f"must be one of {', '.join(allowed)}; got {v!r}"
@@ -169,8 +176,8 @@ CONTROLLER = (
     Param("preset", "default", "str", "MPPIConfig preset the other MPPI parameters change"),
     Param("samples", None, "int", "K, sampled trajectories per command (default: the preset's)", at_least(1)),
     Param("horizon", None, "int", "T, prediction steps (default: the preset's)", at_least(1)),
-    Param("rate", None, "float", "control rate (Hz); the prediction step is 1/rate (default: 1/preset dt)",
-          at_least(0.0, strict=True)),
+    Param("rate", None, "float", "control rate (Hz) in [0.1, 1000]; the prediction step is 1/rate (default: "
+          "1/preset dt)", within(0.1, 1000.0)),
     Param("seed", None, "int", "RNG seed (default: the preset's)", at_least(0)),
     Param("collision_margin", None, "float", "clearance (m) the plan keeps from obstacles (default: the preset's)",
           at_least(0.0)),
@@ -184,8 +191,8 @@ CONTROLLER = (
           "odometry, goal, obstacles, plan and wrench", one_of(*CONVENTIONS)),
     Param("twist_frame", "child", "str", "frame of the odometry twist: child (body, as nav_msgs/Odometry "
           "specifies) or world (UUV Simulator's pose_gt)", one_of(*TWIST_FRAMES)),
-    Param("odometry_timeout", 0.5, "float", "seconds without valid odometry before the zero wrench",
-          at_least(0.0, strict=True)),
+    Param("odometry_timeout", 0.5, "float", "seconds without valid odometry before the zero wrench, in "
+          "(0, 3600]", lambda v: at_least(0.0, strict=True)(v) or within(0.0, 3600.0)(v)),
     Param("odometry_topic", "/rexrov/pose_gt", "str", "nav_msgs/Odometry in", topic),
     Param("goal_topic", "/rexrov/goal", "str", "geometry_msgs/PoseStamped in", topic),
     Param("path_topic", "/rexrov/path", "str", "nav_msgs/Path in: a path to follow at path_speed ('' = off)", topic),
@@ -215,9 +222,10 @@ SIM = (
           at_least(0.0, strict=True)),
     Param("integrator", "rk4", "str", "plant integrator", one_of("euler", "rk2", "rk4")),
     Param("thrusters", True, "bool", "model thruster allocation, saturation and lag"),
-    Param("odometry_rate", 100.0, "float", "odometry and /clock rate (Hz, simulated time)", at_least(50.0)),
-    Param("rate_factor", 1.0, "float", "simulated seconds per wall second; 0 = as fast as possible",
-          at_least(0.0)),
+    Param("odometry_rate", 100.0, "float", "odometry and /clock rate (Hz, simulated time), in [50, 10000]",
+          within(50.0, 10000.0)),
+    Param("rate_factor", 1.0, "float", "simulated seconds per wall second, in [0, 1000]; 0 = as fast as possible",
+          within(0.0, 1000.0)),
     Param("lockstep_period", 0.0, "float", "> 0: every this many simulated seconds, wait for a command stamped "
           "at or after that time (deterministic closed loop); 0 = off", at_least(0.0)),
     Param("lockstep_timeout", 10.0, "float", "wall seconds a lockstep wait lasts at most",

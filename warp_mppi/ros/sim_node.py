@@ -29,9 +29,10 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 from visualization_msgs.msg import MarkerArray
 
+from . import guard
 from . import messages as msgs
 from . import params as prm
-from ._lib import Simulator, get_scenario, load_vehicle, make_goal
+from ._lib import MAX_WRENCH, PhysicsError, Simulator, get_scenario, load_vehicle, make_goal
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 MAX_CATCH_UP = 10  # plant steps one timer callback may take to catch up with the wall clock
@@ -50,8 +51,13 @@ class SimNode(prm.ParameterNode):
     """Plant simulator node. Keyword arguments go to ``rclpy.node.Node``. Raises
     :class:`~warp_mppi.ros.params.ParameterError` for a bad parameter.
 
-    Attributes: ``state`` (13,), ``time_ns`` (simulated), ``sim`` (the :class:`Simulator`), ``warnings``,
-    ``lockstep_timeouts`` (lockstep waits that ran out).
+    Attributes: ``state`` (13,), ``time_ns`` (simulated), ``sim`` (the :class:`Simulator`), ``warnings``
+    (the last ones; ``warning_counts`` per kind), ``lockstep_timeouts`` (lockstep waits that ran out),
+    ``callback_errors``, ``failure`` (None, or why the plant stopped: a state that ran away).
+
+    No message ends the node: a command component beyond +-1e9 N (N m) is clipped to it (the thruster
+    model then saturates it), a non-finite one ignored, each with a throttled warning; a plant that
+    runs away stops stepping (``failure``), and the node runs on until a signal.
     """
 
     def __init__(self, node_name: str = "warp_mppi_sim", **kwargs):
@@ -73,6 +79,12 @@ class SimNode(prm.ParameterNode):
                                    extra_buoyancy_n=p.extra_buoyancy_n)  # fmt: skip
         except (ValueError, TypeError, OSError) as exc:
             raise prm.ParameterError(None, f"invalid vehicle parameters (vehicle, buoyancy): {exc}") from None
+        own = vehicle.mass - p.payload_kg  # a payload or buoyancy beyond the vehicle's own is outside the model
+        if p.payload_kg > own:
+            raise prm.ParameterError("payload_kg", f"must be <= the vehicle's own mass ({own:g} kg), got {p.payload_kg:g}")
+        if abs(p.extra_buoyancy_n) > own * vehicle.gravity:
+            raise prm.ParameterError("extra_buoyancy_n", f"must lie within +-the vehicle's own weight "
+                                     f"({own * vehicle.gravity:g} N), got {p.extra_buoyancy_n:g}")  # fmt: skip
         if p.input == "thrusters" and vehicle.thrusters is None:
             raise prm.ParameterError("input", f"is 'thrusters' but vehicle {p.vehicle!r} has none")
         start = _start_state(p.start) if p.start else (scenario.start if scenario is not None else make_goal([0, 0, -50]))
@@ -110,13 +122,16 @@ class SimNode(prm.ParameterNode):
         self.obstacles = tuple(scenario.obstacles) if scenario is not None else ()
         self.state = self.sim.states[0]
         self.time_ns = 0
-        self.warnings: list[str] = []
+        self._log = guard.WarningLog(self.get_logger())
+        self.warnings = self._log.recent
+        self.warning_counts = self._log.counts
+        self.callback_errors = 0
+        self.failure: str | None = None
         self.lockstep_timeouts = 0
         self._ticks = 0
         self._command = np.zeros(6)
         self._command_ns: int | None = None
         self._timed_out = False
-        self._bad_command_warned = False
         self._waiting = False
         self._wait_ns = 0
         self._wait_wall = 0.0
@@ -154,9 +169,12 @@ class SimNode(prm.ParameterNode):
 
     # -- stepping --------------------------------------------------------------------------------
 
-    def _warn(self, text: str) -> None:
-        self.warnings.append(text)
-        self.get_logger().warning(text)
+    def _warn(self, text: str, kind: str = "node") -> None:
+        self._log.warn(kind, text)
+
+    def _on_callback_error(self, kind: str, exc: Exception) -> None:
+        self.callback_errors += 1
+        self._warn(f"{type(exc).__name__} in the {kind} callback: {exc}", f"error:{kind}")
 
     def _current_command(self) -> np.ndarray:
         if self._command_ns is None:
@@ -168,10 +186,11 @@ class SimNode(prm.ParameterNode):
             return np.zeros(6)
         return self._command
 
+    @guard.boundary("step")
     def _step(self) -> None:
         """One or more plant steps: as many as the wall clock asks for at ``rate_factor`` (at most
         ``MAX_CATCH_UP``; beyond that simulated time falls behind), one when as fast as possible."""
-        if self._waiting:
+        if self._waiting or self.failure is not None:
             return
         n = 1
         rf = self.params.rate_factor
@@ -184,7 +203,13 @@ class SimNode(prm.ParameterNode):
             if due > MAX_CATCH_UP:  # too slow for this rate factor: let simulated time fall behind
                 self._rebase(wall, MAX_CATCH_UP)
         for _ in range(n):
-            self.state = self.sim.step(self._current_command(), self._tick_s)[0]
+            try:
+                self.state = self.sim.step(self._current_command(), self._tick_s)[0]
+            except PhysicsError as exc:
+                self.failure = str(exc)
+                self._warn(f"{exc}; the simulation stops here (restart the node)", "physics")
+                self._step_timer.cancel()
+                return
             self._ticks += 1
             self.time_ns = self._ticks * self._tick_ns
             self._publish_state()
@@ -223,6 +248,7 @@ class SimNode(prm.ParameterNode):
         self._rebase(time.monotonic())
         self._step_timer.reset()
 
+    @guard.boundary("heartbeat")
     def _heartbeat(self) -> None:
         self._beat += 1
         if self._beat % 10 == 0:
@@ -246,19 +272,22 @@ class SimNode(prm.ParameterNode):
 
     def _accept(self, u: np.ndarray) -> bool:
         if not np.isfinite(u).all():
-            if not self._bad_command_warned:
-                self._bad_command_warned = True
-                self._warn("non-finite command ignored")
+            self._warn("non-finite command ignored", "command")
             return False
+        if np.any(np.abs(u) > MAX_WRENCH):
+            self._warn(f"command {u.tolist()} clipped to +-{MAX_WRENCH:g} N (N m)", "command")
+            u = np.clip(u, -MAX_WRENCH, MAX_WRENCH)
         self._command, self._command_ns, self._timed_out = u, self.time_ns, False
         return True
 
+    @guard.boundary("wrench")
     def _on_wrench(self, msg: WrenchStamped) -> None:
         if self._accept(msgs.wrench_from_msg(msg)) and self._waiting and msgs.stamp_ns(msg.header.stamp) >= self._wait_ns:
             self._end_wait()
 
+    @guard.boundary("thrust")
     def _on_thrust(self, i: int, msg: Float64) -> None:
-        self._thrust[i] = msg.data
+        self._thrust[i] = np.clip(msg.data, -MAX_WRENCH, MAX_WRENCH) if np.isfinite(msg.data) else msg.data
         if not np.isfinite(self._thrust).all():
             self._accept(self._thrust.copy())
             return

@@ -22,7 +22,7 @@ from .core import (
     Vehicle,
     skew,
 )
-from .loader import BUOYANCIES, DATA_DIR, VehicleFileError, builtin_vehicles, load, rexrov2
+from .loader import BUOYANCIES, DATA_DIR, VehicleFileError, builtin_vehicles, is_builtin, load, rexrov2
 
 __all__ = [
     "ALLOCATIONS",
@@ -40,6 +40,7 @@ __all__ = [
     "Vehicle",
     "VehicleFileError",
     "builtin_vehicles",
+    "is_builtin",
     "load",
     "rexrov2",
     "skew",

@@ -11,11 +11,12 @@ import dataclasses
 import math
 import numbers
 import os
+import warnings
 from pathlib import Path
 
 import numpy as np
-import yaml
 
+from . import reading
 from .core import (
     AXES,
     GRAVITY,
@@ -35,6 +36,11 @@ _ALIASES = {"bluerov2_heavy": "bluerov2-heavy"}
 
 SYMMETRY_RTOL = 1e-4  # allowed |A - A^T| relative to max |A| (transcribed matrices, e.g. RexROV2 M_A 10.774/10.775)
 _UNIT_TOL = 4 * np.finfo(float).eps  # directions this close to unit length are used as written
+DIRECTION_LENGTH = (0.5, 2.0)  # thruster direction lengths accepted (then normalised); others are refused
+DIRECTION_WARN = 0.01  # relative length error above which the normalisation is warned about
+MAX_THRUST = 1e9  # N per thruster, and the action limits (N, N m): warp_mppi.checks.MAX_WRENCH
+MIN_ACTION_LIMIT = 1e-6  # N or N m on an actuated axis (MPPIConfig.action_limits' range)
+MAX_BODY_SIZE = 1e3  # m: collision-sphere radii and centres, hull sizes
 
 _TOP_REQUIRED = (
     "name",
@@ -120,29 +126,6 @@ class _Spec:
 # YAML reading
 
 
-class _Loader(yaml.SafeLoader):
-    """SafeLoader that rejects duplicate keys (PyYAML silently keeps the last one)."""
-
-    def construct_mapping(self, node, deep=False):
-        if isinstance(node, yaml.MappingNode):
-            seen = set()
-            for key_node, _ in node.value:
-                if key_node.tag == "tag:yaml.org,2002:merge":
-                    continue
-                key = self.construct_object(key_node, deep=True)
-                try:
-                    duplicate = key in seen
-                except TypeError:
-                    continue
-                if duplicate:
-                    raise yaml.constructor.ConstructorError(
-                        "while constructing a mapping", node.start_mark, f"found duplicate key {key!r}",
-                        key_node.start_mark,
-                    )  # fmt: skip
-                seen.add(key)
-        return super().construct_mapping(node, deep)
-
-
 def _resolve(source) -> tuple[Path, str]:
     """(file path, label for Vehicle.source) of a built-in name or a path."""
     if not isinstance(source, (str, os.PathLike)):
@@ -158,20 +141,19 @@ def _resolve(source) -> tuple[Path, str]:
 
 
 def _read(path: Path) -> dict:
+    """The file's YAML mapping: a regular file of at most 16 MiB, nesting and aliases bounded and no
+    duplicate keys (:func:`warp_mppi.files.read_input`, :func:`~warp_mppi.files.parse_data`)."""
     ctx = str(path)
+    if not path.exists() and not path.is_symlink():
+        raise VehicleFileError(ctx, "", "no such vehicle file")
     try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise VehicleFileError(ctx, "", "no such vehicle file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise VehicleFileError(ctx, "", f"cannot read the vehicle file: {exc}") from None
+        text = reading.read_input(path, "vehicle file")
+    except reading.InputError as exc:
+        raise VehicleFileError(ctx, "", f"cannot read the vehicle file: {exc.problem}") from None
     try:
-        data = yaml.load(text, Loader=_Loader)  # noqa: S506 (a SafeLoader subclass)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
-        problem = getattr(exc, "problem", None) or str(exc)
-        raise VehicleFileError(ctx, "", f"not valid YAML: {problem}{where}") from None
+        data = reading.parse_data(text, path, "vehicle file", yaml_format=True)
+    except reading.InputError as exc:
+        raise VehicleFileError(ctx, "", exc.problem.removeprefix("is ")) from None
     if not isinstance(data, dict):
         raise VehicleFileError(ctx, "", f"must be a YAML mapping of keys to values, got {_kind(data)}")
     return data
@@ -223,7 +205,10 @@ def _number(ctx: str, key: str, value, low=None, high=None, low_open=False, what
             except ValueError:
                 pass
         raise VehicleFileError(ctx, key, f"must be a number{what}, got {_kind(value)}{hint}")
-    v = float(value)
+    try:
+        v = float(value)
+    except OverflowError:  # an integer of absurd size
+        raise VehicleFileError(ctx, key, f"must be a finite number{what}, got an integer of {len(str(abs(value)))} digits") from None
     if not math.isfinite(v):
         raise VehicleFileError(ctx, key, f"must be finite, got {v}")
     if low is not None and (v <= low if low_open else v < low):
@@ -271,6 +256,8 @@ def _list(ctx: str, key: str, value, low: int, high: int, what: str) -> list:
 
 def _check_spd(ctx: str, key: str, a: np.ndarray, what: str) -> None:
     scale = np.max(np.abs(a))
+    if not np.isfinite(scale) or scale > 1e150:  # squares overflow: no eigenvalues to speak of
+        raise VehicleFileError(ctx, key, f"{what} has entries of {scale:g}; they must stay below 1e150")
     asym = np.max(np.abs(a - a.T))
     if asym > SYMMETRY_RTOL * scale:
         i, j = np.unravel_index(np.argmax(np.abs(a - a.T)), a.shape)
@@ -278,9 +265,39 @@ def _check_spd(ctx: str, key: str, a: np.ndarray, what: str) -> None:
             ctx, key, f"{what} must be symmetric (to {SYMMETRY_RTOL:g} of its largest entry); "
             f"entry [{i}][{j}] = {a[i, j]:g} but [{j}][{i}] = {a[j, i]:g}",
         )  # fmt: skip
-    eig = np.linalg.eigvalsh(0.5 * (a + a.T))
+    try:
+        eig = np.linalg.eigvalsh(0.5 * (a + a.T))
+    except np.linalg.LinAlgError as exc:
+        raise VehicleFileError(ctx, key, f"{what}: its eigenvalues cannot be computed ({exc})") from None
     if eig[0] <= 0.0:
         raise VehicleFileError(ctx, key, f"{what} must be positive definite; smallest eigenvalue {eig[0]:g}")
+
+
+def _check_dissipative(ctx: str, key: str, d_lin: np.ndarray, d_quad: np.ndarray) -> None:
+    """Damping takes energy out at every velocity: the symmetric part of D_lin is positive
+    semi-definite, and nu . d_quad(nu) >= 0 on the axes, their pairs and 4096 fixed directions."""
+    for name, d in ((key[0], d_lin), (key[1], d_quad)):
+        scale = np.max(np.abs(d))
+        if scale > 1e150:
+            raise VehicleFileError(ctx, name, f"has entries of {scale:g}; they must stay below 1e150")
+    sym = 0.5 * (d_lin + d_lin.T)
+    scale = max(np.max(np.abs(sym)), 1e-300)
+    try:
+        low = float(np.linalg.eigvalsh(sym / scale)[0]) * scale
+    except np.linalg.LinAlgError as exc:
+        raise VehicleFileError(ctx, key[0], f"its eigenvalues cannot be computed ({exc})") from None
+    if low < -1e-9 * scale:
+        raise VehicleFileError(ctx, key[0], f"must dissipate energy (its symmetric part positive semi-definite); "
+                               f"smallest eigenvalue {low:g}: this damping injects energy")  # fmt: skip
+    if np.any(d_quad != np.diag(np.diag(d_quad))):
+        rng = np.random.default_rng(0)
+        nu = np.vstack([np.eye(6), rng.normal(size=(4096, 6))])
+        pairs = [np.eye(6)[i] + s * np.eye(6)[j] for i in range(6) for j in range(i + 1, 6) for s in (1.0, -1.0)]
+        nu = np.vstack([nu, pairs])
+        power = np.einsum("ni,ij,nj->n", nu, d_quad, np.abs(nu) * nu)
+        if np.min(power) < -1e-9 * np.max(np.abs(d_quad)) * np.max(np.abs(nu)) ** 3:
+            raise VehicleFileError(ctx, key[1], "must dissipate energy: nu . d_quad(nu) < 0 for some velocity "
+                                   f"{np.round(nu[int(np.argmin(power))], 3).tolist()} (this damping injects energy)")
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -321,16 +338,21 @@ def _parse(data: dict, ctx: str) -> _Spec:
                 ctx, key, f"diagonal entry {i} ({AXES[i]}) is {d[i, i]:g}; damping must be >= 0 (positive = "
                 "dissipation; files that store Fossen's negative derivatives need the sign flipped)",
             )  # fmt: skip
+    _check_dissipative(ctx, ("linear_damping", "quadratic_damping"), d_lin, d_quad)
     m_rb = np.block([[mass * np.eye(3), -mass * _skew(r_g)], [mass * _skew(r_g), inertia]])
     _check_spd(ctx, "added_mass", m_rb + added, "the total mass matrix M_RB + M_A")
+    # the controller variant may reduce the matrices to their diagonals: that model must be physical too
+    m_diag = np.block([[mass * np.eye(3), -mass * _skew(r_g)], [mass * _skew(r_g), np.diag(np.diag(inertia))]])
+    _check_spd(ctx, "added_mass", m_diag + np.diag(np.diag(added)),
+               "the total mass matrix with diagonal inertia and added mass (the controller_model.diagonal model)")
 
     thrusters = _parse_thrusters(ctx, data["thrusters"])
     spheres = _parse_spheres(ctx, data["collision_spheres"])
     h = _mapping(ctx, "hull", data["hull"], ("size", "center"))
     size = _vector(ctx, "hull.size", h["size"], 3)
     for i, s in enumerate(size):
-        if s <= 0:
-            raise VehicleFileError(ctx, f"hull.size[{i}]", f"must be > 0 (m), got {s:g}")
+        if not 0 < s <= MAX_BODY_SIZE:
+            raise VehicleFileError(ctx, f"hull.size[{i}]", f"must lie in (0, {MAX_BODY_SIZE:g}] (m), got {s:g}")
     hull = Hull(size=size, center=_vector(ctx, "hull.center", h["center"], 3))
 
     unactuated = _parse_axes(ctx, data.get("unactuated_axes", []))
@@ -375,12 +397,18 @@ def _parse_thrusters(ctx: str, value) -> Thrusters:
         t = _mapping(ctx, key, item, _THRUSTER_KEYS)
         cols["position"].append(_vector(ctx, f"{key}.position", t["position"], 3))
         d = _vector(ctx, f"{key}.direction", t["direction"], 3)
-        norm = float(np.linalg.norm(d))
-        if norm < 1e-9:
-            raise VehicleFileError(ctx, f"{key}.direction", f"must have non-zero length, got {d.tolist()}")
+        big = float(np.max(np.abs(d)))
+        norm = big * float(np.linalg.norm(d / big)) if big > 0.0 else 0.0  # no overflow at 1e300
+        lo, hi = DIRECTION_LENGTH
+        if not lo <= norm <= hi:
+            raise VehicleFileError(ctx, f"{key}.direction", f"must have a length in [{lo:g}, {hi:g}] (a unit vector, "
+                                   f"normalised), got {norm:g} for {d.tolist()}")  # fmt: skip
+        if abs(norm - 1.0) > DIRECTION_WARN:
+            warnings.warn(f"{ctx}: {key}.direction {d.tolist()} has length {norm:g}, more than "
+                          f"{DIRECTION_WARN:.0%} off 1; normalised", stacklevel=4)  # fmt: skip
         cols["direction"].append(d if abs(norm - 1.0) <= _UNIT_TOL else d / norm)
-        hi = _number(ctx, f"{key}.max_thrust", t["max_thrust"], what=" (N)")
-        lo = _number(ctx, f"{key}.min_thrust", t["min_thrust"], what=" (N)")
+        hi = _number(ctx, f"{key}.max_thrust", t["max_thrust"], high=MAX_THRUST, what=" (N)")
+        lo = _number(ctx, f"{key}.min_thrust", t["min_thrust"], low=-MAX_THRUST, what=" (N)")
         if lo > hi:
             raise VehicleFileError(ctx, f"{key}.min_thrust", f"min_thrust {lo:g} N is greater than max_thrust {hi:g} N")
         if hi <= 0.0:
@@ -406,7 +434,10 @@ def _parse_spheres(ctx: str, value) -> tuple[CollisionSphere, ...]:
         key = f"collision_spheres[{i}]"
         s = _mapping(ctx, key, item, ("center", "radius"))
         center = _vector(ctx, f"{key}.center", s["center"], 3)
-        radius = _number(ctx, f"{key}.radius", s["radius"], low=0.0, low_open=True, what=" (m)")
+        if np.any(np.abs(center) > MAX_BODY_SIZE):
+            raise VehicleFileError(ctx, f"{key}.center", f"must lie within +-{MAX_BODY_SIZE:g} m of the origin, "
+                                   f"got {center.tolist()}")  # fmt: skip
+        radius = _number(ctx, f"{key}.radius", s["radius"], low=0.0, high=MAX_BODY_SIZE, low_open=True, what=" (m)")
         out.append(CollisionSphere(center=center, radius=radius))
     return tuple(out)
 
@@ -449,6 +480,11 @@ def _parse_action_limits(ctx: str, value, thr: Thrusters, unactuated: tuple[str,
                     ctx, "action_limits", f"not given, and the thrusters' capacity on {ax} is 0 (a thruster that "
                     "cannot reverse blocks a pure wrench in one sign); give action_limits",
                 )  # fmt: skip
+            if ax not in unactuated and not MIN_ACTION_LIMIT <= limits[a] <= MAX_THRUST:
+                raise VehicleFileError(
+                    ctx, "action_limits", f"not given, and the thrusters' capacity on {ax} ({limits[a]:g}) is outside "
+                    f"[{MIN_ACTION_LIMIT:g}, {MAX_THRUST:g}] (N, N m); check the thrusters or give action_limits",
+                )  # fmt: skip
         return limits
     limits = _vector(ctx, "action_limits", value, 6)
     for a, ax in enumerate(AXES):
@@ -456,8 +492,9 @@ def _parse_action_limits(ctx: str, value, thr: Thrusters, unactuated: tuple[str,
         if ax in unactuated:
             if limits[a] != 0.0:
                 raise VehicleFileError(ctx, key, f"must be 0 on the unactuated axis {ax}, got {limits[a]:g}")
-        elif limits[a] <= 0.0:
-            raise VehicleFileError(ctx, key, f"must be > 0 ({ax}: N or N m), got {limits[a]:g}")
+        elif not MIN_ACTION_LIMIT <= limits[a] <= MAX_THRUST:
+            raise VehicleFileError(ctx, key, f"must lie in [{MIN_ACTION_LIMIT:g}, {MAX_THRUST:g}] ({ax}: N or N m), "
+                                   f"got {limits[a]:g}")  # fmt: skip
     return limits
 
 
@@ -505,6 +542,11 @@ def builtin_vehicles() -> tuple[str, ...]:
     return tuple(_BUILTIN_FILES)
 
 
+def is_builtin(name) -> bool:
+    """Whether ``name`` is a built-in vehicle's name or alias (``"bluerov2_heavy"``), not a file."""
+    return isinstance(name, str) and _ALIASES.get(name, name) in _BUILTIN_FILES
+
+
 def load(source, *, variant: str = "plant", buoyancy: str | None = None, payload_kg: float = 0.0,
          extra_buoyancy_n: float = 0.0) -> Vehicle:  # fmt: skip
     """Load a vehicle from a built-in name or a YAML vehicle file.
@@ -516,7 +558,7 @@ def load(source, *, variant: str = "plant", buoyancy: str | None = None, payload
             to their diagonals; ``neutral``: the volume is set so buoyancy equals weight, after all
             modifiers). Both variants take the same buoyancy arguments; callers decide what to pass.
         buoyancy: name of one of the file's ``buoyancy_variants`` (default: the file's
-            ``default_buoyancy``, else none). A variant with ``neutral: true`` first sets the volume so
+            ``default_buoyancy``, else its first variant, else none: the file as written). A variant with ``neutral: true`` first sets the volume so
             buoyancy equals weight, then adds its ``payload_kg`` and ``extra_buoyancy_n``.
         payload_kg: mass (kg) added at the CoG on top of the variant, volume unchanged, so the net
             buoyancy drops by payload_kg * g. May be negative as long as the mass stays > 0.
@@ -536,7 +578,7 @@ def load(source, *, variant: str = "plant", buoyancy: str | None = None, payload
     spec = _parse(_read(path), ctx)
     payload = _number(ctx, "payload_kg", payload_kg, what=" (kg)")
     extra = _number(ctx, "extra_buoyancy_n", extra_buoyancy_n, what=" (N)")
-    name = buoyancy if buoyancy is not None else spec.default_buoyancy
+    name = buoyancy if buoyancy is not None else spec.default_buoyancy or next(iter(spec.variants), None)
     if name is not None and name not in spec.variants:
         allowed = ", ".join(spec.variants) if spec.variants else "none: the file defines no buoyancy_variants"
         raise VehicleFileError(ctx, "buoyancy", f"unknown buoyancy variant {name!r}; allowed: {allowed}")
