@@ -122,7 +122,7 @@ def test_bad_batch_input_names_the_parameter():
     with pytest.raises(ValueError, match=r"states\[1\]: quaternion"):
         batch.command(bad)
     bad[1, 3:7], bad[2, 0] = START[3:7], np.nan
-    with pytest.raises(ValueError, match="states must be finite"):
+    with pytest.raises(ValueError, match=r"states\[2\] must be finite"):
         batch.command(bad)
     with pytest.raises(ValueError, match=r"current must have shape \(2, 3\)"):
         batch.set_current(np.zeros((3, 3)), envs=[0, 2])

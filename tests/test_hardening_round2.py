@@ -179,7 +179,7 @@ def test_a_vehicle_without_a_neutral_variant_runs(tmp_path, variants, default, e
     sc_file.write_text(json.dumps({"name": "s", "waypoints": [[1.0, 0.0, -50.0]], "vehicle": str(v), "duration": 0.5}))
     sc = load_scenario(sc_file)  # no buoyancy key
     assert sc.buoyancy == expected
-    assert load(v).buoyancy == (expected or "custom")
+    assert load(v, buoyancy=expected).buoyancy == (expected or "custom")
     (r,) = run_batch([sc], controllers="pid")
     assert r.error is None and len(r.commands) == 5 and np.isfinite(r.states).all()
     r.save(tmp_path / "out")  # its files are named after the variant (or "as-written")

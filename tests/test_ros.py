@@ -366,12 +366,12 @@ def test_shutdown_publishes_a_last_zero_wrench(context):
         ("samples", 0, ">= 1"),
         ("samples", "many", "integer"),
         ("horizon", 2.5, "integer"),
-        ("rate", -10.0, "> 0"),
+        ("rate", -10.0, "[0.1, 1000]"),
         ("device", "gpu", "cpu"),
         ("preset", "fastest", "default"),
         ("goal", [1.0, 2.0], "3 or 7"),
         ("frame_convention", "nwu", "ned_frd"),
-        ("odometry_timeout", 0.0, "> 0"),
+        ("odometry_timeout", 0.0, "(0, 3600]"),
         ("thruster_topic_prefix", "/rexrov/thrusters/", "invalid topic"),
         ("wrench_topic", "bad topic", "topic"),
         ("obstacles_file", "/nonexistent/obstacles.json", "cannot be read"),
@@ -388,7 +388,7 @@ def test_controller_refuses_bad_parameters(context, name, value, words):
 @pytest.mark.parametrize(
     "name, value, words",
     [
-        ("odometry_rate", 30.0, ">= 50"),
+        ("odometry_rate", 30.0, "[50, 10000]"),
         ("odometry_rate", 70.0, "multiple of physics_dt"),
         ("lockstep_period", 0.015, "multiple"),
         ("scenario", "sideways", "scenario"),

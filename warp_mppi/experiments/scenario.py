@@ -95,8 +95,12 @@ class Scenario:
         set_("waypoints", wps)
         set_("start", checks.state(self.start, name="start"))
         plant = self.plant_vehicle()  # checks the vehicle and the buoyancy name
-        if self.buoyancy is None and plant.buoyancy != "custom":  # the variant the file's default picked
-            set_("buoyancy", plant.buoyancy)
+        if self.buoyancy is None:  # the file's stated default, else its first variant, else as written
+            if plant.buoyancy != "custom":
+                set_("buoyancy", plant.buoyancy)
+            elif plant.buoyancy_variants:
+                set_("buoyancy", next(iter(plant.buoyancy_variants)))
+                plant = self.plant_vehicle()
         set_("obstacles", check_obstacles(self.obstacles))
         duration = checks.positive("duration", self.duration)
         period = checks.number("control_period (s)", self.control_period, low=0.0, high=MAX_CONTROL_PERIOD, strict=True)

@@ -36,7 +36,7 @@ ODOMETRY_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)  #
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 
-class ControllerNode(prm.ParameterNode):
+class ControllerNode(guard.Warnings, prm.ParameterNode):
     """MPPI on the vehicle's bus. Keyword arguments go to ``rclpy.node.Node`` (``context``,
     ``parameter_overrides``, ``cli_args``, ...). Raises :class:`~warp_mppi.ros.params.ParameterError`
     for a bad parameter, before any Warp buffer is allocated.
@@ -59,8 +59,6 @@ class ControllerNode(prm.ParameterNode):
     def _setup(self) -> None:
         p = self.params = prm.read(self, prm.CONTROLLER, strict=self._strict)
         self._log = guard.WarningLog(self.get_logger())  # first: start-up warnings (a goal in an obstacle) use it
-        self.warnings = self._log.recent
-        self.warning_counts = self._log.counts
         if p.preset not in preset_names():
             raise prm.ParameterError("preset", f"must be one of {', '.join(preset_names())}; got {p.preset!r}")
         self._ned = p.frame_convention == "ned_frd"

@@ -49,6 +49,19 @@ class WarningLog:
         return sum(self.counts.values())
 
 
+class Warnings:
+    """Mixin of a node with a :class:`WarningLog` in ``self._log``: ``warnings`` (the last
+    :data:`RECENT` texts, oldest first) and ``warning_counts`` (per kind)."""
+
+    @property
+    def warnings(self) -> list[str]:
+        return list(self._log.recent)
+
+    @property
+    def warning_counts(self) -> dict[str, int]:
+        return dict(self._log.counts)
+
+
 def boundary(kind: str):
     """Decorator of a node's callback method: exceptions are caught here and passed to
     ``self._on_callback_error(kind, exc)``; a failure there too is only counted."""

@@ -119,9 +119,10 @@ def at_least(low, *, strict: bool = False):
     return check
 
 
-def within(low, high):
+def within(low, high, *, strict: bool = False):
     def check(v):
-        return None if low <= v <= high else f"must lie in [{low:g}, {high:g}], got {v!r}"
+        ok = (low < v if strict else low <= v) and v <= high
+        return None if ok else f"must lie in {'(' if strict else '['}{low:g}, {high:g}], got {v!r}"
 
     return check
 
@@ -192,7 +193,7 @@ CONTROLLER = (
     Param("twist_frame", "child", "str", "frame of the odometry twist: child (body, as nav_msgs/Odometry "
           "specifies) or world (UUV Simulator's pose_gt)", one_of(*TWIST_FRAMES)),
     Param("odometry_timeout", 0.5, "float", "seconds without valid odometry before the zero wrench, in "
-          "(0, 3600]", lambda v: at_least(0.0, strict=True)(v) or within(0.0, 3600.0)(v)),
+          "(0, 3600]", within(0.0, 3600.0, strict=True)),
     Param("odometry_topic", "/rexrov/pose_gt", "str", "nav_msgs/Odometry in", topic),
     Param("goal_topic", "/rexrov/goal", "str", "geometry_msgs/PoseStamped in", topic),
     Param("path_topic", "/rexrov/path", "str", "nav_msgs/Path in: a path to follow at path_speed ('' = off)", topic),

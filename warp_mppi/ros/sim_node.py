@@ -47,7 +47,7 @@ def _start_state(values) -> np.ndarray:
     return v
 
 
-class SimNode(prm.ParameterNode):
+class SimNode(guard.Warnings, prm.ParameterNode):
     """Plant simulator node. Keyword arguments go to ``rclpy.node.Node``. Raises
     :class:`~warp_mppi.ros.params.ParameterError` for a bad parameter.
 
@@ -123,8 +123,6 @@ class SimNode(prm.ParameterNode):
         self.state = self.sim.states[0]
         self.time_ns = 0
         self._log = guard.WarningLog(self.get_logger())
-        self.warnings = self._log.recent
-        self.warning_counts = self._log.counts
         self.callback_errors = 0
         self.failure: str | None = None
         self.lockstep_timeouts = 0

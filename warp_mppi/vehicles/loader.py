@@ -558,7 +558,7 @@ def load(source, *, variant: str = "plant", buoyancy: str | None = None, payload
             to their diagonals; ``neutral``: the volume is set so buoyancy equals weight, after all
             modifiers). Both variants take the same buoyancy arguments; callers decide what to pass.
         buoyancy: name of one of the file's ``buoyancy_variants`` (default: the file's
-            ``default_buoyancy``, else its first variant, else none: the file as written). A variant with ``neutral: true`` first sets the volume so
+            ``default_buoyancy``, else none: the file as written). A variant with ``neutral: true`` first sets the volume so
             buoyancy equals weight, then adds its ``payload_kg`` and ``extra_buoyancy_n``.
         payload_kg: mass (kg) added at the CoG on top of the variant, volume unchanged, so the net
             buoyancy drops by payload_kg * g. May be negative as long as the mass stays > 0.
@@ -578,7 +578,7 @@ def load(source, *, variant: str = "plant", buoyancy: str | None = None, payload
     spec = _parse(_read(path), ctx)
     payload = _number(ctx, "payload_kg", payload_kg, what=" (kg)")
     extra = _number(ctx, "extra_buoyancy_n", extra_buoyancy_n, what=" (N)")
-    name = buoyancy if buoyancy is not None else spec.default_buoyancy or next(iter(spec.variants), None)
+    name = buoyancy if buoyancy is not None else spec.default_buoyancy
     if name is not None and name not in spec.variants:
         allowed = ", ".join(spec.variants) if spec.variants else "none: the file defines no buoyancy_variants"
         raise VehicleFileError(ctx, "buoyancy", f"unknown buoyancy variant {name!r}; allowed: {allowed}")
