@@ -43,3 +43,19 @@ def test_study_on_ray_gives_the_local_tables(local_ray, tmp_path, monkeypatch, c
     assert (tmp_path / "ray" / "robustness_obstacles.md").read_text() == (tmp_path / "local" / "robustness_obstacles.md").read_text()
     local_runs, ray_runs = _metrics(tmp_path / "local"), _metrics(tmp_path / "ray")
     assert len(local_runs) == 18 and ray_runs == local_runs
+
+
+def test_a_failed_ray_task_loses_no_other_task(local_ray):
+    """A task that raises gives its cases a Result with the reason (the exception raised inside the
+    task, not Ray's wrapper); the other tasks' results come back."""
+    from warp_mppi.control import MPPIConfig
+    from warp_mppi.experiments import Case, get_scenario
+    from warp_mppi.experiments.cluster import run_on_ray
+
+    sc = get_scenario("forward", duration=0.5)
+    broken = MPPIConfig(samples=16, horizon=4, device="cuda:99", dt=sc.control_period)  # no such device on a worker
+    cases = [Case(sc, "pid"), Case(sc, "mppi", broken), Case(sc, "cascade")]
+    good, failed, cascade = run_on_ray("auto", cases, batch_size=1)
+    assert good.error is None and cascade.error is None and len(good.commands) == len(cascade.commands) == 5
+    assert failed.error.startswith("Ray task failed: ValueError: device 'cuda:99'") and "ray::" not in failed.error
+    assert len(failed.commands) == 0 and failed.metrics == {}

@@ -266,7 +266,9 @@ def test_cli_flags_are_checked_before_anything_runs(tmp_path):
                         (["latency", "--json", str(existing)], "exists; pass --force"),
                         (["latency", "--json", str(fifo), "--force"], "FIFO, not a regular file"),
                         (["demo", "--duration", "nan"], "--duration"), (["demo", "--duration", "-1"], "--duration"),
-                        (["sim", "--rate-factor", "inf"], "--rate-factor")):  # fmt: skip
+                        (["sim", "--rate-factor", "inf"], "--rate-factor"),
+                        (["controller", "--params-file", str(fifo)], "configuration file"),
+                        (["controller", "--ros-args", "--params-file", "/dev/zero"], "character device")):  # fmt: skip
         r = _cli(*args)
         assert r.returncode == 2 and "Traceback" not in r.stderr, (args, r.stderr)
         assert words in r.stderr.strip().splitlines()[-1]  # the error is one line (after argparse's usage)

@@ -117,6 +117,18 @@ def _init(rcl_args: list[str], command: str):
     return context
 
 
+def _check_params_files(args, rest: list[str]) -> None:
+    """Every ROS parameter file (``--params-file``, ours or after ``--ros-args``) is a regular YAML file
+    of at most 16 MiB with bounded nesting and aliases and no duplicate keys, before rcl parses it
+    (:func:`warp_mppi.files.read_input`); ValueError in one line otherwise."""
+    from warp_mppi import files
+
+    paths = [args.params_file] if getattr(args, "params_file", None) else []
+    paths += [rest[i + 1] for i, a in enumerate(rest[:-1]) if a == "--params-file"]
+    for path in paths:
+        files.parse_data(files.read_input(path, "configuration file"), path, "configuration file", yaml_format=True)
+
+
 def _ros_args(args, rest: list[str], extra: list[str]) -> list[str]:
     out = list(rest)
     if getattr(args, "params_file", None):
@@ -140,6 +152,7 @@ def _run_node(command: str, args, rest: list[str]) -> int:
         if args.lockstep is not None:
             extra += ["-p", f"lockstep_period:={float(args.lockstep)!r}"]
     try:
+        _check_params_files(args, rest)
         context = _init(_ros_args(args, rest, extra), command)
     except Exception as exc:  # noqa: BLE001 - rcl's argument parser raises several types
         return _fail(command, exc)
@@ -203,6 +216,7 @@ def _demo(args, rest: list[str]) -> int:
         return _fail("demo", exc)
     duration = args.duration if args.duration is not None else scenario.duration
     try:
+        _check_params_files(args, rest)
         context = _init(_ros_args(args, rest, []), "demo")
     except Exception as exc:  # noqa: BLE001 - as above
         return _fail("demo", exc)

@@ -1,4 +1,4 @@
-"""Reading input files safely: vehicle, scenario, obstacles and configuration files.
+"""Reading input files safely: vehicle, scenario, path, obstacles and configuration (ROS parameter) files.
 
 Every reader of the package goes through :func:`read_input` (a regular file under its kind's size
 limit, never a device or a FIFO, read without blocking) and :func:`parse_data` (JSON or YAML with
@@ -29,7 +29,6 @@ def not_regular(path) -> str | None:
     if stat.S_ISREG(mode):
         return None
     return next((what for test, what in _KINDS if test(mode)), "not a regular file")
-
 
 
 MiB = 1 << 20
