@@ -340,3 +340,20 @@ def test_more_signals_leave_no_temporary_file(tmp_path, sig):
                     pass
     assert info.value.exit_status == 128 + getattr(signal, sig)
     assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_a_study_reports_its_failed_runs_in_the_table(tmp_path, monkeypatch, capsys):
+    from scripts import SHORT, run_script
+
+    layout = tmp_path / "runaway.json"  # a push no vehicle survives: the plant runs away at t = 0.5 s
+    layout.write_text(json.dumps({"name": "runaway", "waypoints": [[5.0, 0.0, -50.0]],
+                                  "external_forces": [[0.5, [1e9, 0, 0, 0, 0, 0]]]}))  # fmt: skip
+    args = [*SHORT, "--seeds", "2", "--conditions", "noise", "--controllers", "pid", "--layout", str(layout),
+            "--out", str(tmp_path / "out")]  # fmt: skip
+    assert run_script("robustness.py", args, monkeypatch) == 0
+    out = capsys.readouterr()
+    row = next(line for line in out.out.splitlines() if line.startswith("| noise"))
+    assert row.split("|")[3].strip() == "0/2" and row.split("|")[7].strip() == "2/2"  # success, failed runs
+    assert out.err.count("failed: the plant state") == 2
+    saved = json.loads((tmp_path / "out" / "robust_noise_pid_seed0.json").read_text())
+    assert "the model ran away" in saved["error"]

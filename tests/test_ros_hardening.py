@@ -222,7 +222,8 @@ def test_the_obstacles_file_has_the_limits_of_scenario_files(context, tmp_path):
     fifo = tmp_path / "fifo.json"
     os.mkfifo(fifo)
     texts = {
-        "strings.json": ('[{"type": "sphere", "center": ["5", "0", "-50"], "radius": 1}]', "must be a list of 3 numbers"),
+        "strings.json": ('[{"type": "sphere", "center": ["5", "0", "-50"], "radius": 1}]',
+                         "must be a list of 3 numbers"),
         "bool.json": ('[{"type": "sphere", "center": [5, 0, -50], "radius": true}]', "must be a number"),
         "far.json": ('[{"type": "sphere", "center": [5, 0, -5e5], "radius": 1}]', "within +-100000 m"),
         "deep.json": ("[" * 100 + "]" * 100, "nested too deeply"),

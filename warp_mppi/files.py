@@ -18,7 +18,8 @@ Guarantees (docs/reliability.md):
   parses JSON or YAML with bounded nesting and aliases and no duplicate keys, each problem one
   ``ValueError`` naming the file.
 * :func:`strict_json` is standard JSON: ``null`` where a number has no value (NaN, infinity).
-* :func:`handle_signals` turns SIGINT, SIGTERM and SIGHUP into :class:`Interrupted` in the main
+* :func:`handle_signals` turns the signals of :data:`SIGNALS` (SIGINT, SIGTERM, SIGHUP, SIGUSR1,
+  SIGUSR2, SIGALRM) into :class:`Interrupted` in the main
   thread; :func:`critical` defers them while a file is being closed or committed, so that an
   interrupted run still ends with complete files.
 
@@ -41,14 +42,15 @@ import threading
 
 import numpy as np
 
-from .vehicles.reading import INPUT_LIMITS, MAX_ALIASES, MAX_DEPTH, InputError, not_regular, parse_data, read_input
+from .vehicles.reading import (  # noqa: F401 - input files: re-exported here, the package's file module
+    INPUT_LIMITS, MAX_ALIASES, MAX_DEPTH, InputError, not_regular, parse_data, read_input,
+)  # fmt: skip
 
 try:
     import fcntl
 except ImportError:  # pragma: no cover - Windows: claims fall back to exclusive creation
     fcntl = None
 
-__all__ = ["INPUT_LIMITS", "MAX_ALIASES", "MAX_DEPTH", "InputError", "not_regular", "parse_data", "read_input"]
 PREFIX = ".warp-mppi-"
 _NO_HARD_LINKS = {errno.EPERM, errno.EOPNOTSUPP, errno.ENOTSUP, errno.EXDEV, errno.EMLINK, errno.ENOSYS}
 
@@ -335,14 +337,15 @@ class Claim:
 
 # -- signals -------------------------------------------------------------------------------------
 
-SIGNALS = tuple(
-    getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP", "SIGUSR1", "SIGUSR2", "SIGALRM") if hasattr(signal, name)
-)
+# the signals that end a run cleanly: every catchable one whose default action ends the process and
+# that a user or a scheduler sends (SIGUSR1/SIGUSR2 by batch systems, SIGALRM by timeouts)
+_SIGNAL_NAMES = ("SIGINT", "SIGTERM", "SIGHUP", "SIGUSR1", "SIGUSR2", "SIGALRM")
+SIGNALS = tuple(getattr(signal, name) for name in _SIGNAL_NAMES if hasattr(signal, name))
 
 
 class Interrupted(KeyboardInterrupt):
-    """A run ended by SIGINT, SIGTERM or SIGHUP (see :func:`handle_signals`); ``exit_status`` is
-    128 + the signal number (130, 143, 129), as a shell reports a process the signal killed."""
+    """A run ended by one of :data:`SIGNALS` (see :func:`handle_signals`); ``exit_status`` is
+    128 + the signal number (130, 143, 129, 138, 140, 142), as a shell reports a process the signal killed."""
 
     def __init__(self, signum: int):
         self.signum = int(signum)
@@ -374,7 +377,7 @@ def _handler(signum, frame):
 
 @contextlib.contextmanager
 def handle_signals():
-    """Within the block, SIGINT, SIGTERM and SIGHUP raise :class:`Interrupted` in the main thread
+    """Within the block, the signals of :data:`SIGNALS` raise :class:`Interrupted` in the main thread
     (once; later signals are ignored while the run cleans up), deferred inside :func:`critical`.
     The previous handlers come back afterwards. Outside the main thread it does nothing."""
     if threading.current_thread() is not threading.main_thread():

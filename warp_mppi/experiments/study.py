@@ -5,7 +5,8 @@ writable, the file absent unless ``--force``, no other process writing it, no in
 of the run at the same path) and written atomically (:mod:`warp_mppi.files`). :func:`guarded` runs a
 main function with one-line errors and exit statuses: 2 for usage errors (before anything runs), 1
 for failures during the run (a write error, a run-away plant), 128 + N for signal N (SIGINT 130,
-SIGTERM 143, SIGHUP 129), after the files being written were completed.
+SIGTERM 143, SIGHUP 129, SIGUSR1 138, SIGUSR2 140, SIGALRM 142), after the files being written were
+completed.
 """
 
 from __future__ import annotations
@@ -383,8 +384,8 @@ def describe(exc: BaseException) -> str:
 
 
 def guarded(fn: Callable[[], int], prog: str | None = None, interrupted: str = "") -> int:
-    """Run ``fn`` with SIGINT, SIGTERM and SIGHUP ending it cleanly (:func:`warp_mppi.files.handle_signals`)
-    and return its exit status. Errors print one line (``<prog>: error: <message>``) and return 2
+    """Run ``fn`` with the signals of :data:`warp_mppi.files.SIGNALS` ending it cleanly
+    (:func:`~warp_mppi.files.handle_signals`) and return its exit status. Errors print one line (``<prog>: error: <message>``) and return 2
     (usage: bad arguments, values, paths; nothing was run or written) or 1 (a failure while running:
     a write error such as a full disk, a run-away plant, memory); signal N prints ``interrupted by
     <NAME><interrupted>`` and returns 128 + N. Claimed outputs are released in every case."""
