@@ -78,7 +78,7 @@ def main(argv=None) -> int:
                    float(final.max()) if done else None, f"{int((coll > 0).sum())}/{len(runs)}",
                    f"{len(runs) - len(done)}/{len(runs)}"]  # fmt: skip
             if mission:
-                ok &= np.array([bool(r.metrics["completed"]) for r in done])
+                ok &= np.array([bool(r.metrics["completed"]) for r in done], dtype=bool)
                 row[2] = f"{ok.sum()}/{len(runs)}"
                 cross = [r.metrics["cross_track_rms_error"] for r in done if r.metrics["cross_track_rms_error"] is not None]
                 row.append(float(np.median(cross)) if cross else None)  # None: no run got past 5 % of the path
