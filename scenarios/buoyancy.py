@@ -10,10 +10,12 @@ from warp_mppi.experiments import CONTROLLERS
 
 
 def main(argv=None) -> int:
-    p = script_parser(__doc__.splitlines()[0])
-    p.add_argument("--buoyancies", nargs="+", default=["neutral", "negative", "positive"])
-    p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS)
-    p.add_argument("--task", default="forward")
+    p = script_parser(__doc__)
+    p.add_argument("--buoyancies", nargs="+", default=["neutral", "negative", "positive"],
+                   help="plant buoyancy variants of the vehicle (default: neutral negative positive)")
+    p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS,
+                   help="controllers to run (default: all)")
+    p.add_argument("--task", default="forward", help="scenario to run (default forward; see warp-mppi list)")
     args = p.parse_args(argv)
     cases = [
         {"scenario_name": args.task, "controller": c, "buoyancy": b}

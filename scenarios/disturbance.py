@@ -27,8 +27,9 @@ def recovery(t: np.ndarray, error: np.ndarray, start: float) -> tuple[float, flo
 
 
 def main(argv=None) -> int:
-    p = script_parser(__doc__.splitlines()[0])
-    p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS)
+    p = script_parser(__doc__)
+    p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS,
+                   help="controllers to run (default: all)")
     args = p.parse_args(argv)
     cases = [{"scenario_name": "step-disturbance", "controller": c} for c in args.controllers]
     push = get_scenario("step-disturbance", vehicle=args.vehicle or "rexrov2").external_forces[0]

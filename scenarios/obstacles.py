@@ -16,10 +16,13 @@ LAYOUTS = ("obstacles", "obstacles-over-under", "obstacles-low")
 
 
 def main(argv=None) -> int:
-    p = script_parser(__doc__.splitlines()[0])
-    p.add_argument("--layouts", nargs="+", default=list(LAYOUTS[:2]), choices=LAYOUTS)
-    p.add_argument("--buoyancies", nargs="+", default=["neutral", "negative", "positive"])
-    p.add_argument("--controllers", nargs="+", default=["mppi"], choices=CONTROLLERS)
+    p = script_parser(__doc__)
+    p.add_argument("--layouts", nargs="+", default=list(LAYOUTS[:2]), choices=LAYOUTS,
+                   help="obstacle scenarios (default: obstacles obstacles-over-under)")
+    p.add_argument("--buoyancies", nargs="+", default=["neutral", "negative", "positive"],
+                   help="plant buoyancy variants of the vehicle (default: neutral negative positive)")
+    p.add_argument("--controllers", nargs="+", default=["mppi"], choices=CONTROLLERS,
+                   help="controllers to run (default: mppi)")
     args = p.parse_args(argv)
     cases = [
         {"scenario_name": layout, "controller": c, "buoyancy": b}

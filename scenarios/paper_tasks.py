@@ -11,10 +11,12 @@ TASK_AXIS = {"forward": "x", "back": "x", "up": "z", "down": "z"}
 
 
 def main(argv=None) -> int:
-    p = script_parser(__doc__.splitlines()[0])
-    p.add_argument("--tasks", nargs="+", default=list(TASK_AXIS), choices=list(TASK_AXIS))
-    p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS)
-    p.add_argument("--buoyancy", default="neutral")
+    p = script_parser(__doc__)
+    p.add_argument("--tasks", nargs="+", default=list(TASK_AXIS), choices=list(TASK_AXIS),
+                   help="tasks to run (default: all four)")
+    p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS,
+                   help="controllers to run (default: all)")
+    p.add_argument("--buoyancy", default="neutral", help="plant buoyancy variant of the vehicle (default neutral)")
     args = p.parse_args(argv)
     cases = [
         {"scenario_name": t, "controller": c, "buoyancy": args.buoyancy} for t in args.tasks for c in args.controllers

@@ -19,7 +19,9 @@ import sys
 import numpy as np
 
 from warp_mppi import vehicles
-from warp_mppi.experiments.study import add_batch_arguments, emit, main_guard, markdown_table, run_study, script_parser
+from warp_mppi.experiments.study import (
+    add_batch_arguments, emit, main_guard, markdown_table, positive_int, run_study, script_parser,
+)
 from warp_mppi.experiments import CONTROLLERS, get_scenario
 
 CONDITIONS = ("current", "thruster", "noise", "buoyancy")
@@ -44,11 +46,13 @@ def condition_case(condition: str, seed: int, thrusters: int) -> dict:
 
 
 def main(argv=None) -> int:
-    p = script_parser(__doc__.splitlines()[0])
+    p = script_parser(__doc__)
     add_batch_arguments(p)
-    p.add_argument("--seeds", type=int, default=20, help="seeds per condition and controller (default 20)")
-    p.add_argument("--conditions", nargs="+", default=list(CONDITIONS), choices=CONDITIONS, help="conditions to run")
-    p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS, help="controllers to run")
+    p.add_argument("--seeds", type=positive_int, default=20, help="runs per condition and controller, seeds 0 ... N-1 (20)")
+    p.add_argument("--conditions", nargs="+", default=list(CONDITIONS), choices=CONDITIONS,
+                   help="conditions to run (default: all four)")
+    p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS,
+                   help="controllers to run (default: all)")
     p.add_argument("--layout", default="obstacles", help="the task: a built-in name or a scenario file (default obstacles)")
     args = p.parse_args(argv)
     thrusters = vehicles.load(args.vehicle or "rexrov2").thrusters.count

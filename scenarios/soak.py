@@ -9,7 +9,6 @@ command was finite and within the action limits; exits 1 if not, or if memory gr
 """
 
 import pathlib
-import sys
 
 import numpy as np
 
@@ -17,7 +16,7 @@ from warp_mppi import files
 from warp_mppi.experiments.study import check_out_dir, claim_output
 from warp_mppi.control import MPPIConfig
 from warp_mppi.state import make_goal
-from warp_mppi.experiments.study import main_guard, script_parser
+from warp_mppi.experiments.study import Progress, counted_warnings, main_guard, script_parser
 from warp_mppi.experiments import Scenario, make_controller, run
 
 
@@ -40,9 +39,10 @@ def circuit(laps: int) -> tuple:
 
 
 def main(argv=None) -> int:
-    p = script_parser(__doc__.splitlines()[0])
-    p.add_argument("--steps", type=int, default=10_000)
-    p.add_argument("--max-growth-mb", type=float, default=50.0)
+    p = script_parser(__doc__)
+    p.add_argument("--steps", type=int, default=10_000, help="closed-loop steps (10000)")
+    p.add_argument("--max-growth-mb", type=float, default=50.0,
+                   help="fail if the process memory grows by more than this after warm-up (MB, 50)")
     args = p.parse_args(argv)
     if args.steps < 100:
         p.error("--steps must be >= 100")
@@ -55,17 +55,20 @@ def main(argv=None) -> int:
     ctl = make_controller("mppi", scenario, config=cfg)
     memory = {}
     warm = min(100, args.steps)
+    progress = Progress(1).start("soak")
 
     def watch(step, total):
         if step == warm:
             memory["after_warmup_mb"] = resident_mb()
         if step == total:
             memory["end_mb"] = resident_mb()
-        if step % 1000 == 0 or step == total:
-            print(f"\r  step {step}/{total}", end="\n" if step == total else "", file=sys.stderr, flush=True)
+        progress(step, total)
 
     memory["start_mb"] = resident_mb()
-    r = run(scenario, ctl, controller_name="mppi", device=args.device, progress=watch)
+    results = []
+    with counted_warnings(results):
+        r = run(scenario, ctl, controller_name="mppi", device=args.device, progress=watch)
+        results.append(r)
     u = r.commands
     finite = bool(np.all(np.isfinite(u)))
     within = bool(np.all(np.abs(u) <= ctl.action_limits + 1e-9))

@@ -43,9 +43,10 @@ def case_for(sweep: str, value, scenario: str = "forward") -> dict:
 
 
 def main(argv=None) -> int:
-    p = script_parser(__doc__.splitlines()[0])
+    p = script_parser(__doc__)
     add_batch_arguments(p)
-    p.add_argument("--sweep", nargs="+", default=list(DEFAULTS), choices=list(DEFAULTS))
+    p.add_argument("--sweep", nargs="+", default=list(DEFAULTS), choices=list(DEFAULTS),
+                   help="ablations to run (default: all four)")
     p.add_argument("--values", nargs="+", default=None, help="values for a single --sweep")
     p.add_argument("--scenario", default="forward", help="the task swept: a built-in name or a scenario file (default forward)")
     args = p.parse_args(argv)

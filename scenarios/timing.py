@@ -8,9 +8,10 @@ from warp_mppi.experiments.study import emit, main_guard, markdown_table, run_ca
 
 
 def main(argv=None) -> int:
-    p = script_parser(__doc__.splitlines()[0])
-    p.add_argument("--samples-list", type=int, nargs="+", default=[500, 1000, 2000, 4000, 8000])
-    p.add_argument("--horizons", type=int, nargs="+", default=[10, 25, 50])
+    p = script_parser(__doc__)
+    p.add_argument("--samples-list", type=int, nargs="+", default=[500, 1000, 2000, 4000, 8000],
+                   help="values of K (default: 500 1000 2000 4000 8000)")
+    p.add_argument("--horizons", type=int, nargs="+", default=[10, 25, 50], help="values of T (default: 10 25 50)")
     args = p.parse_args(argv)
     if args.duration is None:
         args.duration = 10.0

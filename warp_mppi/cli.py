@@ -13,6 +13,7 @@ with status 130, 143 and 129. Output files appear complete or not at all (docs/r
 
 from __future__ import annotations
 
+import pathlib
 import sys
 
 from . import files, vehicles
@@ -28,6 +29,7 @@ from .experiments.study import (
     check_distinct,
     check_kernel_cache,
     claim_output,
+    counted_warnings,
     exit_status,
     guarded,
     input_files,
@@ -58,8 +60,10 @@ def _progress(step: int, total: int) -> None:
         print(f"\r  step {step}/{total}", end="\n" if step == total else "", file=sys.stderr, flush=True)
 
 
-def _run(argv) -> int:
+def _run(argv, program: bool = False) -> int:
     args = _parser().parse_args(argv)
+    if program:
+        quiet_warp(verbose=getattr(args, "verbose", False))
     if args.command == "list":
         print("vehicles:")
         for name in vehicles.builtin_vehicles():
@@ -84,28 +88,24 @@ def _run(argv) -> int:
         mission = {"waypoints": (), "path": scenario.path, "trajectory": None, "duration": scenario.duration}
     check_distinct({"--json": args.json, "--record": args.record},
                    {**input_files(args.scenario, scenario.vehicle), **({"path file": args.path} if args.path else {})})  # fmt: skip
+    for flag, path in (("--json", args.json), ("--record", args.record)):
+        folder = pathlib.Path(path).parent if path else None
+        if folder is not None and not folder.is_dir():  # a typo in a folder name should not create folders
+            raise UsageError(f"{flag} {path}: the folder {folder} does not exist; create it first (mkdir -p {folder})")
     check_kernel_cache()
     json_path = claim_output(args.json, args.force, "metrics file") if args.json else None
     if args.record:
         claim_output(args.record, args.force, "recording")
-    result = run_case(
-        args.scenario,
-        args.controller,
-        args.buoyancy,
-        vehicle=args.vehicle,
-        preset=args.preset,
-        device=args.device,
-        samples=args.samples,
-        horizon=args.horizon,
-        duration=args.duration,
-        seed=args.seed,
-        record=args.record,
-        rollouts=args.rollouts,
-        force=args.force,
-        config_changes={"cpu_rollout": args.cpu_rollout},
-        scenario_changes=mission,
-        progress=_progress if sys.stderr.isatty() else None,
-    )
+    results = []
+    with counted_warnings(results):  # MPPI's warnings: one counted line each, after the run
+        result = run_case(
+            args.scenario, args.controller, args.buoyancy, vehicle=args.vehicle, preset=args.preset,
+            device=args.device, samples=args.samples, horizon=args.horizon, duration=args.duration, seed=args.seed,
+            record=args.record, rollouts=args.rollouts, force=args.force,
+            config_changes={"cpu_rollout": args.cpu_rollout}, scenario_changes=mission,
+            progress=_progress if sys.stderr.isatty() else None,
+        )  # fmt: skip
+        results.append(result)
     print(summary_line(result))
     if json_path is not None:
         files.write_text(json_path, result.metrics_json(), overwrite=args.force)
@@ -117,12 +117,12 @@ def _run(argv) -> int:
 
 def main(argv=None) -> int:
     """Run the command line ``argv`` (default: ``sys.argv[1:]``, as the ``warp-mppi`` program) and
-    return the exit status. Run as the program, it silences Warp's start-up banner; called with
-    ``argv`` from other code it leaves Warp's configuration alone."""
-    if argv is None:
-        quiet_warp()
-    code = guarded(lambda: _run(argv), "warp-mppi", "; the recording (if any) holds the steps run so far")
-    return exit_status(code, program=argv is None)
+    return the exit status. Run as the program, it keeps Warp quiet unless ``-v`` is given
+    (:func:`warp_mppi.devices.quiet_warp`); called with ``argv`` from other code it leaves Warp's
+    configuration alone."""
+    program = argv is None
+    code = guarded(lambda: _run(argv, program), "warp-mppi", "; the recording (if any) holds the steps run so far")
+    return exit_status(code, program=program)
 
 
 if __name__ == "__main__":

@@ -1,10 +1,14 @@
-"""Warp device selection."""
+"""Warp device selection, and keeping Warp quiet in programs."""
 
 from __future__ import annotations
 
 import os
+import sys
+import tempfile
 
 import warp as wp
+
+_init_notes: list[str] = []  # what Warp's native code printed while quiet_warp() initialised it
 
 
 def resolve_device(device) -> wp.Device:
@@ -15,7 +19,8 @@ def resolve_device(device) -> wp.Device:
     if not isinstance(device, str):
         raise TypeError(f"device must be a string such as 'cpu' or 'cuda:0', got {type(device).__name__}")
     if device.startswith("cuda") and wp.get_cuda_device_count() == 0:
-        raise ValueError(f"device {device!r} requested but no CUDA device is available; use device='cpu'")
+        why = f" (Warp: {_init_notes[0].split('. ')[0].rstrip('.')})" if _init_notes else ""
+        raise ValueError(f"device {device!r} requested but no CUDA device is available{why}; use device='cpu'")
     try:
         return wp.get_device(device)
     except (RuntimeError, ValueError) as exc:
@@ -23,12 +28,40 @@ def resolve_device(device) -> wp.Device:
         raise ValueError(f"device {device!r} is not available (available: {available})") from exc
 
 
-def quiet_warp() -> None:
-    """Silence Warp's start-up banner. It sets ``warp.config.log_level`` for the whole process, so
-    only the programs call it (``warp-mppi`` run as a command, the scripts' ``main_guard``), never the
-    library or an import. (Warp's native notice that no CUDA driver was found still prints on
-    CPU-only machines.)"""
+def quiet_warp(verbose: bool = False) -> None:
+    """For programs: keep Warp's output off the terminal, unless ``verbose``.
+
+    It sets ``warp.config.log_level`` to ``warp.LOG_ERROR`` (no start-up banner, no "Module ... load"
+    line per compiled module) and initialises Warp with the process's standard error (file descriptor
+    2) sent to a temporary file, so that the notice Warp's native code prints on a machine without a
+    CUDA driver does not appear either; that text is kept and quoted by :func:`resolve_device` if a
+    CUDA device is then asked for. Both change the whole process, so only programs call it
+    (``warp-mppi``, the scripts, the ROS 2 nodes), never the library or an import. With ``verbose``
+    (their ``-v``) it changes nothing."""
+    if verbose:
+        return
     wp.config.log_level = wp.LOG_ERROR
+    sys.stderr.flush()
+    try:
+        saved = os.dup(2)
+    except OSError:  # no standard error to redirect
+        wp.init()
+        return
+    with tempfile.TemporaryFile() as sink:
+        os.dup2(sink.fileno(), 2)
+        try:
+            wp.init()
+        except BaseException:
+            os.dup2(saved, 2)
+            sink.seek(0)
+            sys.stderr.write(sink.read().decode(errors="replace"))
+            raise
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        sink.seek(0)
+        notes = sink.read().decode(errors="replace").splitlines()
+    _init_notes[:] = [n.removeprefix("Warp CUDA warning: ").strip() for n in notes if n.strip()]
 
 
 def free_memory(device: wp.Device) -> int:

@@ -13,11 +13,15 @@ from __future__ import annotations
 
 import argparse
 import atexit
+import contextlib
 import os
 import pathlib
+import re
 import sys
 import tempfile
-from collections.abc import Callable, Iterable
+import time
+import warnings
+from collections.abc import Callable, Iterable, Sequence
 
 import numpy as np
 import warp as wp
@@ -27,7 +31,7 @@ from ..control.mppi import MAX_HORIZON, MAX_SAMPLES, PRESETS
 from ..devices import quiet_warp
 from ..record import RecordingError, stalled
 from ..sim import PhysicsError
-from .batch import Case
+from .batch import Case, plan_batches
 from .batch import run_cases as run_batched_cases
 from .cluster import run_on_ray
 from .results import Result
@@ -188,6 +192,8 @@ def add_common_arguments(p: argparse.ArgumentParser, *, record: bool = True) -> 
     p.add_argument("--preset", default="default", choices=PRESETS, help="MPPI settings: default or paper")
     p.add_argument("--vehicle", default=None, help="built-in vehicle name or vehicle YAML file (default: scenario's)")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
+    p.add_argument("-v", "--verbose", action="store_true",
+                   help="show Warp's own messages (start-up banner, kernel compilation, CUDA driver notices)")  # fmt: skip
     if record:
         p.add_argument("--record", metavar="PATH", default=None, help="write a Rerun recording (.rrd)")
         p.add_argument("--rollouts", type=rollouts_int, default=64, help="rollouts logged per step (64)")
@@ -204,8 +210,9 @@ def add_batch_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def script_parser(description: str) -> argparse.ArgumentParser:
-    """Parser with the common flags; ``--record`` names a folder for one .rrd per case."""
-    p = Parser(description=description)
+    """Parser with the common flags; ``--record`` names a folder for one .rrd per case. Its
+    description is the first paragraph of ``description`` (a script passes its ``__doc__``)."""
+    p = Parser(description=" ".join(description.strip().split("\n\n")[0].split()))
     add_common_arguments(p, record=False)
     p.add_argument("--out", metavar="DIR", default=None, help="write CSV/JSON per case and the table")
     p.add_argument("--record", metavar="DIR", default=None, help="write one Rerun recording per case here")
@@ -213,25 +220,72 @@ def script_parser(description: str) -> argparse.ArgumentParser:
     return p
 
 
+def duration_text(seconds: float) -> str:
+    """``seconds`` for a person: "8 s", "2 min 05 s", "1 h 12 min"."""
+    s = max(0, int(round(seconds)))
+    if s < 60:
+        return f"{s} s"
+    if s < 3600:
+        return f"{s // 60} min {s % 60:02d} s"
+    return f"{s // 3600} h {s % 3600 // 60:02d} min"
+
+
+class _Eta:
+    """Time left from the fraction of the work done, timed from the first report (so that kernel
+    compilation and set-up before the first step do not count)."""
+
+    def __init__(self):
+        self.created = time.monotonic()
+        self.start: float | None = None
+        self.first = 0.0
+
+    def left(self, fraction: float) -> str:
+        now = time.monotonic()
+        if self.start is None:
+            self.start, self.first = now, fraction
+            return "time left: measuring"
+        if fraction >= 1.0:
+            return f"took {duration_text(now - self.created)}"
+        rate = (fraction - self.first) / max(now - self.start, 1e-9)
+        return f"about {duration_text((1.0 - fraction) / rate)} left" if rate > 0 else "time left: measuring"
+
+
+class _Line:
+    """Progress on stderr: on a terminal one line redrawn at most 4 times a second; otherwise (a log)
+    a line each time ``milestone`` changes."""
+
+    def __init__(self):
+        self.tty = sys.stderr.isatty()
+        self.shown, self.milestone = 0.0, None
+
+    def show(self, text: str, milestone, last: bool = False) -> None:
+        if self.tty:
+            now = time.monotonic()
+            if last or now - self.shown >= 0.25:
+                self.shown = now
+                print(f"\r{text}\033[K", end="\n" if last else "", file=sys.stderr, flush=True)
+        elif milestone != self.milestone or last:
+            self.milestone = milestone
+            print(text, file=sys.stderr, flush=True)
+
+
 class Progress:
-    """One status line on stderr: case i/n and the step within it."""
+    """Progress of cases run one at a time, on stderr: case i/n, its step, the time left."""
 
     def __init__(self, total_cases: int):
         self.total, self.case, self.label = total_cases, 0, ""
+        self.eta, self.line = _Eta(), _Line()
 
     def start(self, label: str) -> Callable[[int, int], None]:
         self.case += 1
         self.label = label
 
-        tty = sys.stderr.isatty()
-
         def update(step: int, steps: int) -> None:
-            if tty and (step == steps or step % max(1, steps // 10) == 0):
-                end = "\n" if step == steps and self.case == self.total else ""
-                print(f"\r[{self.case}/{self.total}] {self.label}: {100 * step // steps:3d}%   ",
-                      end=end, file=sys.stderr, flush=True)  # fmt: skip
-            elif not tty and step == steps:
-                print(f"[{self.case}/{self.total}] {self.label} done", file=sys.stderr, flush=True)
+            done = self.case - 1 + step / steps
+            last = step == steps and self.case == self.total
+            text = (f"[{self.case}/{self.total}] {self.label}: step {step}/{steps}, "
+                    f"{self.case - (step < steps)}/{self.total} runs done, {self.eta.left(done / self.total)}")  # fmt: skip
+            self.line.show(text, (self.case, 10 * step // steps), last)
 
         return update
 
@@ -289,34 +343,95 @@ def run_cases(args, cases: Iterable[dict], *, stem: Callable[[dict], str],
     out = pathlib.Path(args.out) if args.out else None
     rec_dir = pathlib.Path(args.record) if args.record else None
     progress = Progress(len(cases))
-    done = []
-    for case in cases:
-        name = stem(case)
-        record = rec_dir / f"{name}.rrd" if rec_dir else None
-        result = run_case(**_case_arguments(args, case), record=record, rollouts=args.rollouts, force=args.force,
-                          progress=progress.start(name))  # fmt: skip
-        if out is not None:
-            result.save(out, stem=name, overwrite=args.force)
-        done.append((case, result))
+    done, results = [], []
+    with counted_warnings(results):
+        for case in cases:
+            name = stem(case)
+            record = rec_dir / f"{name}.rrd" if rec_dir else None
+            result = run_case(**_case_arguments(args, case), record=record, rollouts=args.rollouts, force=args.force,
+                              progress=progress.start(name))  # fmt: skip
+            if out is not None:
+                result.save(out, stem=name, overwrite=args.force)
+            done.append((case, result))
+            results.append(result)
     return done
 
 
 class BatchProgress:
-    """One status line on stderr per batch: batch b/n and the step within it."""
+    """Progress of a study run in batches, on stderr: the batch and its step, the runs done of all
+    the study's runs (a run is done when its own duration is reached), the time left.
 
-    def __init__(self):
-        self.tty = sys.stderr.isatty()
+    ``steps`` holds, per batch (in the order they run), the number of control steps of each of its
+    runs; for a Ray study (:meth:`returned`) only the total number of runs is needed."""
+
+    def __init__(self, steps: Sequence[Sequence[int]] = (), runs: int | None = None):
+        self.steps = [sorted(int(n) for n in b) for b in steps]
+        self.runs = runs if runs is not None else sum(len(b) for b in self.steps)
+        self.work = sum(sum(b) for b in self.steps)
+        self.back = 0
+        self.eta, self.line = _Eta(), _Line()
 
     def step(self, batch: int, batches: int, step: int, steps: int) -> None:
-        runs = ""
-        if self.tty and (step == steps or step % max(1, steps // 20) == 0):
-            end = "\n" if step == steps and batch == batches else ""
-            print(f"\r[batch {batch}/{batches}]{runs}: {100 * step // steps:3d}%   ", end=end, file=sys.stderr, flush=True)
-        elif not self.tty and step == steps:
-            print(f"[batch {batch}/{batches}]{runs} done", file=sys.stderr, flush=True)
+        ends = self.steps[batch - 1]
+        before = self.steps[: batch - 1]
+        runs = sum(len(b) for b in before) + sum(1 for n in ends if n <= step)
+        work = sum(sum(b) for b in before) + sum(min(n, step) for n in ends)
+        last = step == steps and batch == batches
+        text = (f"[batch {batch}/{batches}] step {step}/{steps}: {runs}/{self.runs} runs done, "
+                f"{self.eta.left(work / max(self.work, 1))}")  # fmt: skip
+        self.line.show(text, (batch, 10 * step // steps), last)
 
     def returned(self, done: int, batches: int, runs: int) -> None:
-        print(f"[batch {done}/{batches}] {runs} runs back from Ray", file=sys.stderr, flush=True)
+        if self.back == 0:
+            self.eta.left(0.0)
+        self.back += runs
+        print(f"[batch {done}/{batches}] {runs} runs back from Ray: {self.back}/{self.runs} runs done, "
+              f"{self.eta.left(self.back / max(self.runs, 1))}", file=sys.stderr, flush=True)  # fmt: skip
+
+
+# -- warnings of many runs, counted -------------------------------------------------------------------
+
+_INFEASIBLE = "no sampled trajectory has a finite cost"  # MPPI's warning; counted from the metrics instead
+_ENV_LABEL = re.compile(r"^MPPI( environment \d+)?: ")
+
+
+@contextlib.contextmanager
+def counted_warnings(results: list):
+    """Hold back the warnings raised inside (Python's two-line format, once per run) and, at the end,
+    print one counted line per kind on stderr (:func:`warning_summary`) for ``results``, the list of
+    :class:`Result` the block fills in."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        yield
+    for line in warning_summary(results, caught):
+        print(line, file=sys.stderr, flush=True)
+
+
+def warning_summary(results: Sequence[Result], caught: Iterable[warnings.WarningMessage] = ()) -> list[str]:
+    """One line per kind of trouble in ``results`` and the ``caught`` warnings: runs with steps where
+    no sample was collision-free (from ``metrics["infeasible_steps"]``), runs with corrupt measurements,
+    and every other warning once with its count (environment labels removed)."""
+    lines = []
+    n = len(results)
+    for key, what in (("infeasible_steps", "with no collision-free sample (no sampled trajectory had a finite "
+                                           "cost; MPPI steered by those that collided latest and least)"),
+                      ("invalid_measurements", "with a non-finite measurement (the last good one was used)")):  # fmt: skip
+        counts = [int(r.metrics.get(key) or 0) for r in results]
+        hit = [c for c in counts if c > 0]
+        if hit:
+            steps = f"{min(hit)}-{max(hit)}" if min(hit) != max(hit) else f"{hit[0]}"
+            runs = f"{len(hit)} of {n} runs" if n > 1 else "the run"
+            lines.append(f"warning: {runs} had {steps} step{'s' if max(hit) > 1 else ''} {what}")
+    others: dict[str, int] = {}
+    for w in caught:
+        text = str(w.message)
+        if _INFEASIBLE in text:
+            continue
+        key = f"{w.category.__name__}: {_ENV_LABEL.sub('', text)}"
+        others[key] = others.get(key, 0) + 1
+    for text, count in others.items():
+        lines.append(f"warning: {text}" + (f" ({count} times)" if count > 1 else ""))
+    return lines
 
 
 def run_study(args, cases: Iterable[dict], *, stem: Callable[[dict], str],
@@ -339,17 +454,27 @@ def run_study(args, cases: Iterable[dict], *, stem: Callable[[dict], str],
         noise = kw.pop("state_noise", None)
         scenario, config = prepare_case(**kw)
         built.append(Case(scenario, kw["controller"], config, None if noise is None else tuple(noise), kw["seed"]))
-    if args.ray:
-        results = run_on_ray(args.ray, built, device=args.device, batch_size=args.batch,
-                             progress=BatchProgress().returned)  # fmt: skip  (Ray is imported only here)
-    else:
-        results = run_batched_cases(built, device=args.device, batch_size=args.batch, progress=BatchProgress().step)
+    results = []
+    with counted_warnings(results):
+        if args.ray:
+            results += run_on_ray(args.ray, built, device=args.device, batch_size=args.batch,
+                                  progress=BatchProgress(runs=len(built)).returned)  # fmt: skip  (Ray imported only here)
+        else:
+            steps = [[_steps(built[i].scenario) for i in rows]
+                     for rows in plan_batches(built, args.batch, device=args.device)]  # as run_batched_cases plans them
+            results += run_batched_cases(built, device=args.device, batch_size=args.batch,
+                                         progress=BatchProgress(steps).step)  # fmt: skip
     done = []
     for case, result in zip(cases, results):
         if out is not None:
             result.save(out, stem=stem(case), overwrite=args.force)
         done.append((case, result))
     return done
+
+
+def _steps(scenario) -> int:
+    """Control steps of a run of ``scenario`` (as :func:`warp_mppi.experiments.run_batch` counts them)."""
+    return int(round(scenario.duration / scenario.control_period))
 
 
 def fmt(v, digits: int = 3) -> str:
@@ -427,8 +552,9 @@ def exit_status(code: int, program: bool = True) -> int:
 
 def main_guard(fn: Callable[[], int]) -> None:
     """Run a script's main and exit with :func:`guarded`'s status: usage and value errors print one
-    line and exit 2, failures while running exit 1, signals 128 + N; the kernel cache is checked first."""
-    quiet_warp()
+    line and exit 2, failures while running exit 1, signals 128 + N; the kernel cache is checked first.
+    Warp stays quiet (:func:`warp_mppi.devices.quiet_warp`) unless the command line has ``-v``."""
+    quiet_warp(verbose=any(a in ("-v", "--verbose") for a in sys.argv[1:]))
 
     def main() -> int:
         check_kernel_cache()

@@ -9,6 +9,8 @@ Bad parameters print one line naming the parameter and exit with status 2. Only 
 node: SIGINT, SIGTERM, SIGHUP, SIGUSR1, SIGUSR2 or SIGALRM (the signals of
 :data:`warp_mppi.files.SIGNALS`); the controller then publishes a last zero wrench. An exception out
 of the executor (rclpy's own, as the callbacks catch theirs) is logged and the node spins on.
+Warp's own messages (start-up banner, kernel compilation, CUDA driver notices) are hidden
+unless ``-v`` is given.
 """
 
 from __future__ import annotations
@@ -53,9 +55,19 @@ _HORIZON = _number(int, 1, 4096)
 _COUNT = _number(int, 1, 1_000_000)
 
 
+class _Parser(argparse.ArgumentParser):
+    """Usage errors as one line (``warp-mppi-ros: error: ...``), exit status 2."""
+
+    def error(self, message):
+        print(f"warp-mppi-ros: error: {message}", file=sys.stderr)
+        sys.exit(2)
+
+
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="warp-mppi-ros", description="warp_mppi ROS 2 nodes")
-    sub = ap.add_subparsers(dest="command", required=True)
+    ap = _Parser(prog="warp-mppi-ros", description="warp_mppi ROS 2 nodes")
+    ap.add_argument("-v", "--verbose", action="store_true",
+                    help="show Warp's own messages (start-up banner, kernel compilation, CUDA driver notices)")  # fmt: skip
+    sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
     c = sub.add_parser("controller", help="the MPPI controller node (parameters: --params-file, --ros-args -p)")
     c.add_argument("--params-file", help="ROS parameter YAML file")
     s = sub.add_parser("sim", help="the plant simulator node, publishing /clock and odometry")
@@ -287,9 +299,16 @@ def _demo(args, rest: list[str]) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run ``argv`` (default ``sys.argv[1:]``, as the program; then Warp is kept quiet unless ``-v``:
+    :func:`warp_mppi.devices.quiet_warp`) and return the exit status."""
+    program = argv is None
     argv = list(sys.argv[1:] if argv is None else argv)
     ours, rest = _split(argv)
     args = _parser().parse_args(ours)
+    if program:
+        from ..devices import quiet_warp
+
+        quiet_warp(verbose=args.verbose)
     try:
         import rclpy  # noqa: F401
     except ImportError:
