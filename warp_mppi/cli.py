@@ -1,6 +1,8 @@
 """The ``warp-mppi`` command line, and the argument handling the scripts in ``scenarios/`` share.
 
     warp-mppi list
+    warp-mppi check-vehicle NAME|FILE
+    warp-mppi new-vehicle NAME [--out FILE] [--force]
     warp-mppi run SCENARIO [--vehicle NAME|FILE] [--controller mppi|pid|cascade] [--buoyancy ...] [--device ...]
                   [--samples K] [--horizon T] [--duration S] [--seed N] [--record PATH]
                   [--cpu-rollout lanes|scalar] [--path FILE] [--json PATH] [--force]
@@ -14,11 +16,13 @@ with status 130, 143 and 129. Output files appear complete or not at all (docs/r
 from __future__ import annotations
 
 import pathlib
+import re
 import sys
 
 from . import files, vehicles
+from .vehicles import check as vehicle_check
 from .devices import quiet_warp
-from .control.mppi import CPU_ROLLOUTS
+from .control.mppi import CPU_ROLLOUTS, DEFAULT_NOISE_STD
 from .experiments import SCENARIOS, get_scenario, run_case, summary_line
 from .experiments.scenario import SCENARIO_SUFFIXES, load_path, with_path
 from .experiments.study import (
@@ -40,6 +44,12 @@ def _parser() -> Parser:
     p = Parser(prog="warp-mppi", description="MPPI control of underwater vehicles on NVIDIA Warp")
     sub = p.add_subparsers(dest="command", required=True, parser_class=Parser)
     sub.add_parser("list", help="list the vehicles and scenarios")
+    c = sub.add_parser("check-vehicle", help="print what the loader derives from a vehicle file, or its one-line error")
+    c.add_argument("vehicle", help="built-in vehicle name or vehicle YAML file")
+    n = sub.add_parser("new-vehicle", help="write a minimal vehicle file to start from")
+    n.add_argument("name", help="vehicle name (letters, digits, - and _)")
+    n.add_argument("--out", metavar="FILE", default=None, help="file to write (default: NAME.yaml here)")
+    n.add_argument("--force", action="store_true", help="overwrite an existing file")
     r = sub.add_parser("run", help="run a scenario and print its metrics")
     r.add_argument("scenario", help="scenario name (see `warp-mppi list`) or a scenario .json/.yaml file")
     r.add_argument("--controller", default="mppi", help="mppi (default), pid or cascade")
@@ -60,6 +70,21 @@ def _progress(step: int, total: int) -> None:
         print(f"\r  step {step}/{total}", end="\n" if step == total else "", file=sys.stderr, flush=True)
 
 
+def _new_vehicle(args) -> int:
+    if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_-]*", args.name):
+        raise UsageError(f"vehicle name must be letters, digits, - and _ (starting with a letter or digit), got {args.name!r}")
+    out = args.out or f"{args.name}.yaml"
+    if not out.endswith((".yaml", ".yml")):
+        raise UsageError(f"--out must end in .yaml or .yml, got {out!r}")
+    if not pathlib.Path(out).parent.is_dir():
+        raise UsageError(f"--out {out}: the folder {pathlib.Path(out).parent} does not exist; create it first")
+    path = claim_output(out, args.force, "vehicle file")
+    files.write_text(path, vehicle_check.template(args.name, out), overwrite=args.force)
+    print(f"wrote {path}: a six-thruster vehicle that loads; put in your vehicle's numbers (docs/vehicles.md), "
+          f"then run: warp-mppi check-vehicle {path}")  # fmt: skip
+    return 0
+
+
 def _run(argv, program: bool = False) -> int:
     args = _parser().parse_args(argv)
     if program:
@@ -74,6 +99,11 @@ def _run(argv, program: bool = False) -> int:
         for name, built_in in SCENARIOS.items():
             print(f"  {name:22s} {built_in.description}")
         return 0
+    if args.command == "check-vehicle":
+        print(vehicle_check.report(args.vehicle, default_noise_std=DEFAULT_NOISE_STD))
+        return 0
+    if args.command == "new-vehicle":
+        return _new_vehicle(args)
     if args.scenario not in SCENARIOS and not args.scenario.endswith(SCENARIO_SUFFIXES):
         raise UsageError(f"unknown scenario {args.scenario!r}; choose one of {', '.join(SCENARIOS)}")
     if args.record and not args.record.endswith(".rrd"):
