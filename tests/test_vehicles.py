@@ -1,6 +1,6 @@
 """Vehicle types, the YAML vehicle files, their validation and the two built-in vehicles.
 
-Expected values are computed here from the sources (shared/reference/rexrov2-and-paper-facts.md for the
+Expected values are computed here from the sources (uuvsimulator/rexrov2 and NicolayP/mppi-rexrov2 for the
 RexROV2, von Benzon et al. 2022 Table A1 / ArduSub / Blue Robotics T200 data for the BlueROV2 Heavy), not
 copied from the package's output.
 """

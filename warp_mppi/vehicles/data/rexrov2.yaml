@@ -1,26 +1,27 @@
 # RexROV2 work-class ROV as simulated by UUV Simulator (Gazebo) and used by Nicolay et al., "Enhancing
 # AUV Autonomy With Model Predictive Path Integral Control". Body FLU (x forward, y left, z up), SI units.
-# Sources: shared/reference/rexrov2-and-paper-facts.md, sections 1.1-1.5 (uuvsimulator/rexrov2 @ 1546681)
-# and 3.3 (the paper's prediction model, NicolayP/mppi-rexrov2 config/models/rexrov2.diag.yaml).
+# Sources: uuvsimulator/rexrov2 @ 1546681 (rexrov2_description/urdf/rexrov2_base.xacro, rexrov2.gazebo.xacro,
+# rexrov2_actuators.xacro; rexrov2_control/config/thruster_manager.yaml) and the paper's prediction model
+# (NicolayP/mppi-rexrov2 @ 60761ab, config/models/rexrov2.diag.yaml, src/models/auv_model.py).
 # The format is documented in docs/vehicles.md.
 name: rexrov2
 description: >-
   RexROV2 (UUV Simulator): 1862.87 kg, 6 thrusters of +-1540 N. Plant = full added mass (converted
   FRD -> FLU) and full inertia; controller = the paper's diagonal model.
-water_density: 1028.0            # kg/m^3, UUV Simulator fluid_density (fact sheet 1.2)
-gravity: 9.81                    # m/s^2, the paper's prediction model (fact sheet 3.3)
+water_density: 1028.0            # kg/m^3, UUV Simulator fluid_density (rexrov2.gazebo.xacro)
+gravity: 9.81                    # m/s^2, the paper's prediction model (mppi-rexrov2 src/models/auv_model.py)
 
-mass: 1862.87                    # kg (rexrov2_base.xacro, Berg2012 p.28; fact sheet 1.1)
+mass: 1862.87                    # kg (rexrov2_base.xacro, Berg2012 p.28)
 # Inertia about the CoG (kg m^2); the URDF products of inertia used as they are as off-diagonals.
 inertia:
   - [525.39, 1.44, 33.41]
   - [1.44, 794.2, 2.6]
   - [33.41, 2.6, 691.23]
 center_of_gravity: [0.0, 0.0, 0.0]
-center_of_buoyancy: [0.0, 0.0, 0.3]   # fact sheet 1.2 (replaces Berg2012's NWU value)
+center_of_buoyancy: [0.0, 0.0, 0.3]   # rexrov2.gazebo.xacro (replaces Berg2012's NWU value)
 volume: 1.83826                  # m^3 as identified (Berg2012 p.31): net +263.5 N. See buoyancy_variants.
 
-# Added mass (Berg2012 p.28, fact sheet 1.3), given for Gazebo's body FRD frame and converted here to FLU:
+# Added mass (Berg2012 p.28, rexrov2.gazebo.xacro), given for Gazebo's body FRD frame and converted here to FLU:
 # M_A,FLU = T M_A,FRD T with T = diag(1, -1, -1, 1, -1, -1). The (w, r) / (r, w) asymmetry 10.774 / 10.775
 # of the source is kept as given.
 added_mass:
@@ -30,11 +31,11 @@ added_mass:
   - [8.5426, -409.44, -6.1112, 534.9, 10.027, -21.019]
   - [165.54, -5.8488, -386.42, 10.027, 842.69, -1.1162]
   - [7.8033, 62.726, 10.775, -21.019, -1.1162, 224.32]
-# Damping (fact sheet 1.4; the source stores them negative, here positive = dissipation). Diagonal.
+# Damping (rexrov2.gazebo.xacro; the source stores them negative, here positive = dissipation). Diagonal.
 linear_damping: [74.82, 69.48, 728.4, 268.8, 309.77, 105.0]          # N/(m/s), N m/(rad/s)
 quadratic_damping: [748.22, 992.53, 1821.01, 672.0, 774.44, 523.27]  # N/(m/s)^2, N m/(rad/s)^2
 
-# Thrusters (fact sheet 1.5): thrust along +x of each thruster frame; the frames relative to base_link are
+# Thrusters (rexrov2_actuators.xacro, thruster_manager.yaml): thrust along +x of each thruster frame; the frames relative to base_link are
 #   id  position (x, y, z) m         rpy (deg)
 #   0   ( 0.4878,  0.0,    0.2373)   (0,   0,   90)
 #   1   (-0.8217,  0.0,    0.589 )   (0, -75,    0)
@@ -57,7 +58,7 @@ thrusters:
      max_thrust: 1540.0, min_thrust: -1540.0, time_constant: 0.05}
   - {position: [-0.7076, -0.5129, 0.2404], direction: [0.9063077870366499, -0.42261826174069944, 0.0],
      max_thrust: 1540.0, min_thrust: -1540.0, time_constant: 0.05}
-# The paper's MPPI action bounds (rexrov2.diag.yaml limMax, fact sheet 3.2); larger than the thrusters'
+# The paper's MPPI action bounds (rexrov2.diag.yaml limMax); larger than the thrusters'
 # pure-axis capacity in sway (1600 N).
 action_limits: [2500.0, 2500.0, 2500.0, 1500.0, 1500.0, 1500.0]
 
@@ -76,7 +77,7 @@ collision_spheres:
   - {center: [-0.65, -0.375, 0.4], radius: 0.8504}
   - {center: [-0.65, -0.375, -0.4], radius: 0.8504}
 
-# The paper's buoyancy experiments (fact sheet 6.9): neutral V = m / rho; negative = +100 kg at the CoG with
+# The paper's buoyancy experiments (the paper's text; its buoyancy modes are in none of the authors' repositories): neutral V = m / rho; negative = +100 kg at the CoG with
 # the neutral volume (net -981 N); positive = net +250 N; stock = the identified volume (net +263.5 N).
 buoyancy_variants:
   neutral: {neutral: true}
