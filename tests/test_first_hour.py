@@ -173,3 +173,45 @@ def test_vehicle_key_table_lists_every_key_in_use():
         used |= set(yaml.safe_load(pathlib.Path(f).read_text()))
     assert used <= table, used - table
     assert {"mppi", "volume", "buoyancy", "water_density", "gravity", "action_limits", "unactuated_axes"} <= table
+
+
+# -- the recording's default layout ---------------------------------------------------------------------
+
+
+def test_recording_plots_have_units_and_distinct_colours():
+    from warp_mppi.record import plots_for
+
+    for name in ("rexrov2", "bluerov2-heavy"):
+        plots = plots_for(vehicles.load(name))
+        for p in plots:
+            assert re.search(r"\((m|rad|N|N m|ms|samples|dimensionless)\)", p.title), p.title
+            shown = [p.colors[i] for i in (p.show or range(len(p.names)))]
+            assert len(set(shown)) == len(shown), p.title  # no two series of a view share a colour
+        entities = {p.entity for p in plots}
+        assert {"error/position", "wrench", "thrust", "cost", "ess", "disturbance", "compute_ms"} <= entities
+
+
+def test_recording_camera_frames_start_goal_and_obstacles():
+    from warp_mppi.experiments import get_scenario
+    from warp_mppi.record import scene_bounds
+
+    sc = get_scenario("obstacles")
+    low, high = scene_bounds(sc, sc.plant_vehicle())
+    for p in (sc.start[:3], *(w[:3] for w in sc.waypoints)):
+        assert np.all(low < p) and np.all(p < high)
+    for ob in sc.obstacles:  # vertical cylinders: their cross-section at the path's depth is inside
+        assert low[0] < ob.p1[0] - ob.radius and ob.p1[0] + ob.radius < high[0]
+        assert low[1] < ob.p1[1] - ob.radius and ob.p1[1] + ob.radius < high[1]
+    assert high[2] - low[2] < 10.0  # not the cylinders' whole 20 m: the path's depth band
+
+
+def test_rollout_weight_colours_spread_over_four_decades():
+    from warp_mppi.record import weight_colors
+
+    w = np.array([1.0, 0.3, 1e-1, 1e-2, 1e-3, 1e-4, 1e-6, 0.0])
+    c = weight_colors(w).astype(int)
+    brightness = c[:, :3].sum(axis=1)
+    assert np.all(np.diff(brightness[:6]) < 0)  # brighter the heavier, over four decades
+    assert len({tuple(x) for x in c[:6]}) == 6
+    assert tuple(c[0, :3]) == (253, 231, 37)  # the best is yellow
+    assert tuple(c[6]) == tuple(c[7]) == tuple(c[5])  # at or below 1e-4 of the best (weight 0 too): the darkest

@@ -32,12 +32,14 @@ failing file system ends the run with a :class:`RecordingError` within seconds i
 
 from __future__ import annotations
 
+import dataclasses
 import os
 
 import numpy as np
 
 from . import files
 from .control.protocol import SamplingController
+from .obstacles import Cylinder, Sphere
 from .state import axis_errors
 
 SERIES_FLUSH_STEPS = 50  # plot rows are sent in bulk, and the file flushed, every this many steps, and on close
@@ -79,15 +81,122 @@ def _disconnect(rec, timeout: float) -> bool:
     return True
 
 
-def _weight_colors(weights: np.ndarray) -> np.ndarray:
-    """RGBA (n, 4) uint8 from weights: dark blue (low) to yellow (best), grey for weight 0."""
-    w = weights / max(float(np.max(weights)), 1e-30)
-    s = np.sqrt(np.clip(w, 0.0, 1.0))
-    rgb = np.stack([40 + 215 * s, 60 + 170 * s, 160 - 130 * s], axis=1)
-    alpha = 60 + 195 * s
-    out = np.concatenate([rgb, alpha[:, None]], axis=1).astype(np.uint8)
-    out[weights <= 0.0] = (120, 120, 120, 50)
-    return out
+# a perceptual dark-to-bright ramp (viridis' anchors): dark purple, blue, teal, green, yellow
+_RAMP = np.array([(68, 1, 84), (59, 82, 139), (33, 145, 140), (94, 201, 98), (253, 231, 37)], dtype=float)
+WEIGHT_DECADES = 4.0  # rollout weights from best/10^4 (darkest) to the best (yellow) on a log scale
+
+
+def weight_colors(weights: np.ndarray) -> np.ndarray:
+    """RGBA (n, 4) uint8 from weights: on a log scale over WEIGHT_DECADES below the best, dark purple
+    (best / 10^4 or less, weight 0 included: a colliding sample, or one whose weight underflows)
+    through blue, teal and green to yellow (the best), more opaque the higher."""
+    w = np.asarray(weights, dtype=float)
+    top = max(float(np.max(w)), 1e-300) if len(w) else 1.0
+    with np.errstate(divide="ignore"):
+        s = np.clip(1.0 + np.log10(np.maximum(w, 1e-300) / top) / WEIGHT_DECADES, 0.0, 1.0)
+    x = s * (len(_RAMP) - 1)
+    i = np.minimum(x.astype(int), len(_RAMP) - 2)
+    rgb = _RAMP[i] + (x - i)[:, None] * (_RAMP[i + 1] - _RAMP[i])
+    alpha = 110 + 145 * s
+    return np.concatenate([rgb, alpha[:, None]], axis=1).astype(np.uint8)
+
+
+# Series colours: x / roll / X / K red, y / pitch / Y / M green, z / yaw / Z / N blue; others from a
+# qualitative palette (Tableau 10), so that no two series of one plot share a colour.
+_AXIS_COLORS = [(228, 26, 28), (77, 175, 74), (55, 126, 184)]
+_PALETTE = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75),
+            (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207)]  # fmt: skip
+
+
+@dataclasses.dataclass(frozen=True)
+class Plot:
+    """One time-series view of the default blueprint: entity ``plots/<entity>``, its title (with the
+    unit), the series names and colours, and which of the entity's series it shows (None: all)."""
+
+    entity: str
+    title: str
+    names: tuple[str, ...]
+    colors: tuple[tuple[int, int, int], ...]
+    show: tuple[int, ...] | None = None
+
+
+def plots_for(vehicle, scenario=None) -> list[Plot]:
+    """The plots of a recording of ``vehicle`` in ``scenario`` (the cross-track error with a path or
+    trajectory), in the order of the blueprint (two columns, row by row). Add a plot here (and log
+    ``plots/<entity>``) to extend the recording."""
+    n = vehicle.thrusters.count if vehicle.thrusters else 0
+    xyz = tuple(_AXIS_COLORS)
+    six = xyz + xyz
+    return [
+        Plot("error/position", "position error (m)", ("x", "y", "z"), xyz),
+        Plot("error/angle", "angle error (rad)", ("roll", "pitch", "yaw"), xyz),
+        Plot("wrench", "commanded force (N)", ("X", "Y", "Z", "K", "M", "N"), six, (0, 1, 2)),
+        Plot("wrench", "commanded moment (N m)", ("X", "Y", "Z", "K", "M", "N"), six, (3, 4, 5)),
+        Plot("disturbance", "disturbance force, world (N)", ("X", "Y", "Z", "K", "M", "N"), six, (0, 1, 2)),
+        Plot("disturbance", "disturbance moment, body (N m)", ("X", "Y", "Z", "K", "M", "N"), six, (3, 4, 5)),
+        Plot("thrust", "thrust (N), a line per thruster", tuple(f"thruster {i}" for i in range(n)),
+             tuple(_PALETTE[i % len(_PALETTE)] for i in range(n))),
+        Plot("cost", "rollout cost (dimensionless)", ("min", "mean"), (_PALETTE[1], _PALETTE[0])),
+        Plot("ess", "effective sample size (samples)", ("ESS",), (_PALETTE[4],)),
+        Plot("compute_ms", "compute time per command (ms)", ("ms",), (_PALETTE[7],)),
+    ] + ([Plot("cross_track", "cross-track error (m)", ("cross-track error",), (_PALETTE[6],))]
+         if scenario is not None and scenario.reference is not None else [])  # fmt: skip
+
+
+def scene_bounds(scenario, vehicle) -> tuple[np.ndarray, np.ndarray]:
+    """(low, high) corners (3,) of the box a recording's camera frames: the start, the goals and the
+    part of each obstacle nearest the straight path through them, with a hull length around."""
+    path = np.array([scenario.start[:3], *(w[:3] for w in scenario.waypoints)], dtype=float)
+    if scenario.reference is not None:  # a path or trajectory: its polyline
+        path = np.vstack([path, np.asarray(scenario.reference.polyline, dtype=float)])
+    t = np.linspace(0.0, 1.0, 64)[:, None]
+    line = np.concatenate([a + t * (b - a) for a, b in zip(path[:-1], path[1:])]) if 1 < len(path) <= 32 else path
+    pts = [path]
+    for ob in scenario.obstacles:
+        if isinstance(ob, Cylinder):  # the point of its axis nearest the path, and its radius
+            axis = ob.p1 + np.linspace(0.0, 1.0, 201)[:, None] * (ob.p2 - ob.p1)
+            near = axis[np.argmin(np.min(np.linalg.norm(axis[:, None] - line[None], axis=2), axis=1))]
+            pts.append(near + ob.radius * np.array([[-1.0, -1, -1], [1, 1, 1]]))
+        elif isinstance(ob, Sphere):
+            pts.append(ob.center + ob.radius * np.array([[-1.0, -1, -1], [1, 1, 1]]))
+    allp = np.vstack(pts)
+    pad = float(np.max(vehicle.hull.size))
+    return allp.min(axis=0) - pad, allp.max(axis=0) + pad
+
+
+def default_blueprint(scenario, vehicle, plots: list[Plot] | None = None):
+    """The blueprint a recording opens with: on the left the 3-D world seen from above and beside the
+    path (the camera frames :func:`scene_bounds`), on the right the ``plots`` (default: the
+    scenario's :func:`plots_for`) in two columns, each titled with its unit, without legends over
+    the data (series are told apart by colour: x red, y green, z blue, in the order of the title;
+    hover a line for its name); the time panel on ``sim_time`` (seconds)."""
+    import rerun as rr
+    import rerun.blueprint as rrb
+
+    low, high = scene_bounds(scenario, vehicle)
+    centre = (low + high) / 2
+    size = float(np.linalg.norm(high - low))
+    eye = centre + 0.8 * size * np.array([-0.15, -0.6, 0.79])  # above and to the right of the path, a little behind
+    view3d = rrb.Spatial3DView(
+        origin="world", name="3D world (m): vehicle, plan (cyan), rollouts by weight (purple low, yellow best)",
+        eye_controls=rrb.EyeControls3D(kind="Orbital", position=eye, look_target=centre, eye_up=[0.0, 0.0, 1.0]),
+    )  # fmt: skip
+    views = []
+    for p in plots if plots is not None else plots_for(vehicle, scenario):
+        names = ", ".join(p.names[i] for i in (p.show or range(len(p.names))))
+        overrides = None
+        if p.show is not None:
+            visible = [i in p.show for i in range(len(p.names))]
+            overrides = {f"plots/{p.entity}": rr.SeriesLines.from_fields(visible_series=visible)}
+        views.append(rrb.TimeSeriesView(
+            origin=f"plots/{p.entity}", name=f"{p.title}: {names}" if p.entity != "thrust" else p.title,
+            plot_legend=rrb.PlotLegend(visible=False), overrides=overrides,
+        ))  # fmt: skip
+    return rrb.Blueprint(
+        rrb.Horizontal(view3d, rrb.Grid(*views, grid_columns=2), column_shares=[1, 1]),
+        rrb.TimePanel(timeline="sim_time", state="collapsed"),
+        collapse_panels=True,
+    )
 
 
 class Recorder:
@@ -112,7 +221,6 @@ class Recorder:
     def __init__(self, path, scenario, *, rollouts: int = 64, force: bool = False, application_id="warp_mppi",
                  flush_timeout: float = FLUSH_TIMEOUT):  # fmt: skip
         import rerun as rr
-        import rerun.blueprint as rrb
 
         self.rec = None
         self._broken = False
@@ -138,20 +246,7 @@ class Recorder:
         self.vehicle = scenario.plant_vehicle()
         self._temp = files.temp_path(self.path, ".rrd")
         self.rec = rr.RecordingStream(application_id, recording_id=f"{scenario.name}-{scenario.buoyancy}")
-        blueprint = rrb.Blueprint(
-            rrb.Horizontal(
-                rrb.Spatial3DView(origin="world", name="3D"),
-                rrb.Vertical(
-                    *(
-                        rrb.TimeSeriesView(origin=f"plots/{p}", name=p)
-                        for p in ("error/position", "error/angle", "wrench", "thrust", "cost", "ess", "disturbance")
-                        + (("cross_track",) if scenario.reference is not None else ())
-                    )
-                ),
-                column_shares=[3, 2],
-            ),
-            collapse_panels=True,
-        )
+        blueprint = default_blueprint(scenario, self.vehicle)
         self._mission = _tracked_path(scenario)  # (path, window) of the cross-track plot, or None
         self._progress = 0.0
         self._path = np.empty((1024, 3), dtype=np.float32)  # grows by doubling
@@ -183,23 +278,13 @@ class Recorder:
         hull = self.vehicle.hull
         rec.log(
             "world/vehicle/hull",
-            rr.Boxes3D(centers=[hull.center], half_sizes=[np.asarray(hull.size) / 2], colors=[(240, 200, 40)],
+            rr.Boxes3D(centers=[hull.center], half_sizes=[np.asarray(hull.size) / 2], colors=[(240, 200, 40, 90)],
                        fill_mode="solid"),  # fmt: skip
             static=True,
         )
-        names = {
-            "error/position": ["x", "y", "z"],
-            "error/angle": ["roll", "pitch", "yaw"],
-            "wrench": ["X", "Y", "Z", "K", "M", "N"],
-            "thrust": [f"thruster {i}" for i in range(self.vehicle.thrusters.count if self.vehicle.thrusters else 0)],
-            "cost": ["min", "mean"],
-            "ess": ["ESS"],
-            "disturbance": ["X", "Y", "Z", "K", "M", "N"],
-            "compute_ms": ["ms"],
-            "cross_track": ["cross-track error (m)"],
-        }
-        for entity, labels in names.items():
-            rec.log(f"plots/{entity}", rr.SeriesLines(names=labels), static=True)
+        series = {p.entity: p for p in plots_for(self.vehicle, self.scenario)}  # per entity (its views agree)
+        for entity, p in series.items():
+            rec.log(f"plots/{entity}", rr.SeriesLines(names=list(p.names), colors=list(p.colors)), static=True)
 
     def _set_time(self, step: int, sim_time: float) -> None:
         self.rec.set_time("step", sequence=step)
@@ -216,7 +301,7 @@ class Recorder:
             self._path = np.concatenate([self._path, np.empty_like(self._path)])
         self._path[self._path_len] = state[:3]
         self._path_len += 1
-        rec.log("world/path", rr.LineStrips3D([self._path[: self._path_len]], colors=[(240, 200, 40)]))
+        rec.log("world/path", rr.LineStrips3D([self._path[: self._path_len]], colors=[(235, 235, 235)]))
 
     def _scalars(self, entity: str, step: int, sim_time: float, values) -> None:
         """Buffer one row of a plot; rows (and vehicle poses) go out in bulk with send_columns every
@@ -312,7 +397,7 @@ class Recorder:
             pos = controller.rollout_positions_of(idx)
             rec.log(
                 "world/rollouts",
-                rr.LineStrips3D(pos.astype(np.float32), colors=_weight_colors(w[idx]), radii=0.01),
+                rr.LineStrips3D(pos.astype(np.float32), colors=weight_colors(w[idx]), radii=rr.Radius.ui_points(2.0)),
             )
 
     def close(self) -> None:
