@@ -11,6 +11,7 @@ installed (docs/cluster.md).
 from __future__ import annotations
 
 import dataclasses
+import logging
 from collections.abc import Callable, Sequence
 
 from .batch import Case, run_cases, split_for_workers
@@ -49,7 +50,7 @@ def connect(address: str):
         raise ValueError("--ray needs Ray on this machine: pip install 'warp_mppi[cluster]'") from None
     if not ray.is_initialized():
         try:
-            ray.init(address=address, log_to_driver=False)
+            ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING)  # no "Connecting ..." lines
         except (ConnectionError, RuntimeError, ValueError) as exc:
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise ValueError(f"--ray {address}: cannot connect to a Ray cluster ({first})") from None

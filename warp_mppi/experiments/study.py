@@ -382,8 +382,8 @@ class BatchProgress:
         self.line.show(text, (batch, 10 * step // steps), last)
 
     def returned(self, done: int, batches: int, runs: int) -> None:
-        if self.back == 0:
-            self.eta.left(0.0)
+        if self.back == 0:  # the tasks run at once from their submission: time from then
+            self.eta.start, self.eta.first = self.eta.created, 0.0
         self.back += runs
         print(f"[batch {done}/{batches}] {runs} runs back from Ray: {self.back}/{self.runs} runs done, "
               f"{self.eta.left(self.back / max(self.runs, 1))}", file=sys.stderr, flush=True)  # fmt: skip
