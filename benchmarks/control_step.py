@@ -10,6 +10,8 @@ import argparse
 import numpy as np
 from vs_pytorch_mppi import warp_times  # same directory
 
+from warp_mppi.devices import quiet_warp
+
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -17,7 +19,9 @@ def main():
     ap.add_argument("--samples", type=int, nargs="+", default=[500, 1000, 2000, 4000, 8000])
     ap.add_argument("--horizons", type=int, nargs="+", default=[10, 25, 50])
     ap.add_argument("--repeats", type=int, default=30)
+    ap.add_argument("-v", "--verbose", action="store_true", help="show Warp's own messages (banner, compilation)")
     args = ap.parse_args()
+    quiet_warp(verbose=args.verbose)
     print(f"device: {args.device}")
     print("| K | T | median ms | p95 ms | Hz | rollout-steps/s |")
     print("|---:|---:|---:|---:|---:|---:|")

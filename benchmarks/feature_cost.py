@@ -13,6 +13,7 @@ import numpy as np
 from vs_pytorch_mppi import time_calls  # same directory
 
 from warp_mppi import rexrov2
+from warp_mppi.devices import quiet_warp
 from warp_mppi.control import MPPIConfig, MPPIController
 from warp_mppi.obstacles import Cylinder
 from warp_mppi.state import make_goal
@@ -34,7 +35,9 @@ def main():
     ap.add_argument("--samples", type=int, default=2000)
     ap.add_argument("--horizon", type=int, default=25)
     ap.add_argument("--repeats", type=int, default=40)
+    ap.add_argument("-v", "--verbose", action="store_true", help="show Warp's own messages (banner, compilation)")
     args = ap.parse_args()
+    quiet_warp(verbose=args.verbose)
     base = rexrov2("controller")
     paper = MPPIConfig.paper(samples=args.samples, horizon=args.horizon, device=args.device)
     body = {n: dataclasses.replace(base, collision_spheres=spheres(n)) for n in (1, 3, 8)}

@@ -10,7 +10,7 @@ import numpy as np
 import warp as wp
 
 from warp_mppi import rexrov2
-from warp_mppi.devices import resolve_device
+from warp_mppi.devices import quiet_warp, resolve_device
 from warp_mppi.kernels import dynamics
 from warp_mppi.model import pack_vehicle
 
@@ -19,7 +19,9 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--repeats", type=int, default=20)
+    ap.add_argument("-v", "--verbose", action="store_true", help="show Warp's own messages (banner, compilation)")
     args = ap.parse_args()
+    quiet_warp(verbose=args.verbose)
     dev = resolve_device(args.device)
     model = pack_vehicle(rexrov2("plant", "stock"))
     rng = np.random.default_rng(0)

@@ -12,6 +12,7 @@ import time
 
 import numpy as np
 
+from warp_mppi.devices import quiet_warp
 from warp_mppi.control import MPPIConfig
 from warp_mppi.record import Recorder
 from warp_mppi.experiments import get_scenario, make_controller, run
@@ -33,7 +34,9 @@ def main():
     ap.add_argument("--samples", type=int, default=2000)
     ap.add_argument("--rollouts", type=int, default=64)
     ap.add_argument("--duration", type=float, default=20.0)
+    ap.add_argument("-v", "--verbose", action="store_true", help="show Warp's own messages (banner, compilation)")
     args = ap.parse_args()
+    quiet_warp(verbose=args.verbose)
     sc = get_scenario("obstacles", duration=args.duration)
     cfg = MPPIConfig(samples=args.samples, state_weights=sc.state_weights, store_rollouts=True)
     with tempfile.TemporaryDirectory() as tmp:

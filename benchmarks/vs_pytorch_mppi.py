@@ -27,6 +27,7 @@ import time
 import numpy as np
 
 from warp_mppi import files, rexrov2
+from warp_mppi.devices import quiet_warp
 from warp_mppi.control import MPPIConfig, MPPIController
 from warp_mppi.state import make_goal
 
@@ -198,7 +199,9 @@ def main():
                     help="CPU: rollout drivers timed; the first is the reference of the ratios")
     ap.add_argument("--torch-max-samples", type=int, default=8000, help="largest K timed with pytorch_mppi")
     ap.add_argument("--json", default=None, help="also write the rows as JSON")
+    ap.add_argument("-v", "--verbose", action="store_true", help="show Warp's own messages (banner, compilation)")
     args = ap.parse_args()
+    quiet_warp(verbose=args.verbose)
     if args.json and pathlib.Path(args.json).exists():
         raise SystemExit(f"{args.json} exists; choose another --json path")
     cpu = not args.device.startswith("cuda")

@@ -13,6 +13,7 @@ import numpy as np
 from scipy.spatial import ConvexHull
 
 from warp_mppi import files
+from warp_mppi.devices import quiet_warp
 from warp_mppi.control import MPPIConfig
 from warp_mppi.experiments import get_scenario, make_controller, run
 from warp_mppi.obstacles import Cylinder
@@ -66,14 +67,16 @@ def main(argv=None) -> int:
     import matplotlib.pyplot as plt
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scenario", default="obstacles-over-under")
-    ap.add_argument("--out", default="docs/obstacles.png")
-    ap.add_argument("--steps", type=int, nargs="+", default=[40, 80, 120])
-    ap.add_argument("--rollouts", type=int, default=64)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--vehicle", default="rexrov2")
-    ap.add_argument("--force", action="store_true")
+    ap.add_argument("--scenario", default="obstacles-over-under", help="scenario to draw (default obstacles-over-under)")
+    ap.add_argument("--out", default="docs/obstacles.png", help="PNG file to write (default docs/obstacles.png)")
+    ap.add_argument("--steps", type=int, nargs="+", default=[40, 80, 120], help="control steps whose rollouts are drawn")
+    ap.add_argument("--rollouts", type=int, default=64, help="rollouts drawn per step (64)")
+    ap.add_argument("--seed", type=int, default=0, help="MPPI seed (0)")
+    ap.add_argument("--vehicle", default="rexrov2", help="built-in vehicle name or vehicle YAML file (rexrov2)")
+    ap.add_argument("--force", action="store_true", help="overwrite an existing picture")
+    ap.add_argument("-v", "--verbose", action="store_true", help="show Warp's own messages (banner, compilation)")
     args = ap.parse_args(argv)
+    quiet_warp(verbose=args.verbose)
     out = pathlib.Path(args.out)
     if out.exists() and not args.force:
         raise SystemExit(f"{out} exists; pass --force to overwrite it")
