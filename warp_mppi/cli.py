@@ -15,7 +15,6 @@ with status 130, 143 and 129. Output files appear complete or not at all (docs/r
 
 from __future__ import annotations
 
-import pathlib
 import re
 import sys
 
@@ -70,14 +69,25 @@ def _progress(step: int, total: int) -> None:
         print(f"\r  step {step}/{total}", end="\n" if step == total else "", file=sys.stderr, flush=True)
 
 
+def _check_folder(what: str, path: str) -> None:
+    """UsageError if ``path`` is not a possible file name (:func:`warp_mppi.files.check_path`) or its
+    folder does not exist (``what``: "metrics file", "recording", ... for the message)."""
+    try:
+        folder = files.check_path(path, what).parent
+        missing = not folder.is_dir()
+    except (ValueError, OSError) as exc:
+        raise UsageError(str(exc) if isinstance(exc, ValueError) else f"{what} {path}: {exc.strerror or exc}") from None
+    if missing:
+        raise UsageError(f"{what} {path}: the folder {folder} does not exist; create it first (mkdir -p {folder})")
+
+
 def _new_vehicle(args) -> int:
     if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_-]*", args.name):
         raise UsageError(f"vehicle name must be letters, digits, - and _ (starting with a letter or digit), got {args.name!r}")
     out = args.out or f"{args.name}.yaml"
     if not out.endswith((".yaml", ".yml")):
         raise UsageError(f"--out must end in .yaml or .yml, got {out!r}")
-    if not pathlib.Path(out).parent.is_dir():
-        raise UsageError(f"--out {out}: the folder {pathlib.Path(out).parent} does not exist; create it first")
+    _check_folder("vehicle file", out)
     path = claim_output(out, args.force, "vehicle file")
     files.write_text(path, vehicle_check.template(args.name, out), overwrite=args.force)
     print(f"wrote {path}: a six-thruster vehicle that loads; put in your vehicle's numbers (docs/vehicles.md), "
@@ -118,10 +128,9 @@ def _run(argv, program: bool = False) -> int:
         mission = {"waypoints": (), "path": scenario.path, "trajectory": None, "duration": scenario.duration}
     check_distinct({"--json": args.json, "--record": args.record},
                    {**input_files(args.scenario, scenario.vehicle), **({"path file": args.path} if args.path else {})})  # fmt: skip
-    for flag, path in (("--json", args.json), ("--record", args.record)):
-        folder = pathlib.Path(path).parent if path else None
-        if folder is not None and not folder.is_dir():  # a typo in a folder name should not create folders
-            raise UsageError(f"{flag} {path}: the folder {folder} does not exist; create it first (mkdir -p {folder})")
+    for what, path in (("metrics file", args.json), ("recording", args.record)):
+        if path:  # a typo in a folder name should not create folders
+            _check_folder(what, path)
     check_kernel_cache()
     json_path = claim_output(args.json, args.force, "metrics file") if args.json else None
     if args.record:

@@ -28,7 +28,7 @@ import warp as wp
 
 from .. import files, vehicles
 from ..control.mppi import MAX_HORIZON, MAX_SAMPLES, PRESETS
-from ..devices import quiet_warp
+from ..devices import init_warp, quiet_warp
 from ..record import RecordingError, stalled
 from ..sim import PhysicsError
 from .batch import Case, plan_batches
@@ -167,7 +167,7 @@ def check_kernel_cache() -> None:
     env = os.environ.get("WARP_CACHE_PATH")
     where = f"WARP_CACHE_PATH={env}" if env is not None else "the Warp kernel cache"
     try:
-        wp.init()
+        init_warp()
     except OSError as exc:
         raise UsageError(f"{where} cannot be used: {exc.strerror or exc} ({exc.filename}); point WARP_CACHE_PATH "
                          "at a writable folder") from None  # fmt: skip
@@ -285,7 +285,7 @@ class Progress:
             last = step == steps and self.case == self.total
             text = (f"[{self.case}/{self.total}] {self.label}: step {step}/{steps}, "
                     f"{self.case - (step < steps)}/{self.total} runs done, {self.eta.left(done / self.total)}")  # fmt: skip
-            self.line.show(text, (self.case, 10 * step // steps), last)
+            self.line.show(text, (self.case, 4 * step // steps), last)
 
         return update
 
