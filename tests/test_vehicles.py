@@ -35,7 +35,7 @@ from warp_mppi.vehicles import (
 G0 = 9.80665  # N per kgf
 
 # ----------------------------------------------------------------------------------------------------
-# RexROV2 as written in the fact sheet (sections 1.1-1.5, 3.2, 3.3)
+# RexROV2 as written in its sources (uuvsimulator/rexrov2 urdf and thruster files, mppi-rexrov2 rexrov2.diag.yaml)
 
 REX_MASS = 1862.87
 REX_INERTIA = np.array([[525.39, 1.44, 33.41], [1.44, 794.20, 2.6], [33.41, 2.6, 691.23]])
@@ -69,7 +69,7 @@ FACT_SHEET_TAM = np.array(
         [0.4878, 0, 0.3312, 0.3312, -0.7639, 0.7639],
     ]
 )
-REX_CAPACITY = [2694, 1600, 3060, 1864, 2649, 2989]  # fact sheet 1.5, pure-axis wrench at 1540 N
+REX_CAPACITY = [2694, 1600, 3060, 1864, 2649, 2989]  # pure-axis wrench of the six 1540 N thrusters (rexrov2_actuators.xacro)
 T_FRD = np.diag([1.0, -1, -1, 1, -1, -1])
 
 
