@@ -136,7 +136,7 @@ def plots_for(vehicle, scenario=None) -> list[Plot]:
         Plot("disturbance", "disturbance moment, body (N m)", ("X", "Y", "Z", "K", "M", "N"), six, (3, 4, 5)),
         Plot("thrust", "thrust (N), a line per thruster", tuple(f"thruster {i}" for i in range(n)),
              tuple(_PALETTE[i % len(_PALETTE)] for i in range(n))),
-        Plot("cost", "rollout cost (dimensionless)", ("min", "mean"), (_PALETTE[1], _PALETTE[0])),
+        Plot("cost", "rollout cost (dimensionless)", ("min", "mean"), xyz[:2]),
         Plot("ess", "effective sample size (samples)", ("ESS",), (_PALETTE[4],)),
         Plot("compute_ms", "compute time per command (ms)", ("ms",), (_PALETTE[7],)),
     ] + ([Plot("cross_track", "cross-track error (m)", ("cross-track error",), (_PALETTE[6],))]
@@ -145,7 +145,7 @@ def plots_for(vehicle, scenario=None) -> list[Plot]:
 
 def scene_bounds(scenario, vehicle) -> tuple[np.ndarray, np.ndarray]:
     """(low, high) corners (3,) of the box a recording's camera frames: the start, the goals and the
-    part of each obstacle nearest the straight path through them, with a hull length around."""
+    part of each obstacle nearest the straight path through them, with one and a half hull lengths around."""
     path = np.array([scenario.start[:3], *(w[:3] for w in scenario.waypoints)], dtype=float)
     if scenario.reference is not None:  # a path or trajectory: its polyline
         path = np.vstack([path, np.asarray(scenario.reference.polyline, dtype=float)])
@@ -160,7 +160,7 @@ def scene_bounds(scenario, vehicle) -> tuple[np.ndarray, np.ndarray]:
         elif isinstance(ob, Sphere):
             pts.append(ob.center + ob.radius * np.array([[-1.0, -1, -1], [1, 1, 1]]))
     allp = np.vstack(pts)
-    pad = float(np.max(vehicle.hull.size))
+    pad = 1.5 * float(np.max(vehicle.hull.size))
     return allp.min(axis=0) - pad, allp.max(axis=0) + pad
 
 
@@ -189,7 +189,7 @@ def default_blueprint(scenario, vehicle, plots: list[Plot] | None = None):
             visible = [i in p.show for i in range(len(p.names))]
             overrides = {f"plots/{p.entity}": rr.SeriesLines.from_fields(visible_series=visible)}
         views.append(rrb.TimeSeriesView(
-            origin=f"plots/{p.entity}", name=f"{p.title}: {names}" if p.entity != "thrust" else p.title,
+            origin=f"plots/{p.entity}", name=f"{p.title}: {names}" if 2 <= names.count(", ") + 1 <= 3 else p.title,
             plot_legend=rrb.PlotLegend(visible=False), overrides=overrides,
         ))  # fmt: skip
     return rrb.Blueprint(
