@@ -18,7 +18,7 @@ TASKS = ("survey", "helix", "station-keeping")
 
 
 def main(argv=None) -> int:
-    p = script_parser(__doc__.splitlines()[0])
+    p = script_parser(__doc__)
     add_batch_arguments(p)
     p.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS, help="missions to run (default all)")
     p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS,

@@ -16,6 +16,7 @@ from warp_mppi import files
 from warp_mppi.devices import quiet_warp
 from warp_mppi.control import MPPIConfig
 from warp_mppi.experiments import get_scenario, make_controller, run
+from warp_mppi.experiments.study import Progress
 from warp_mppi.obstacles import Cylinder
 from warp_mppi.state import rotation_matrix
 
@@ -66,7 +67,7 @@ def main(argv=None) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     ap.add_argument("--scenario", default="obstacles-over-under", help="scenario to draw (default obstacles-over-under)")
     ap.add_argument("--out", default="docs/obstacles.png", help="PNG file to write (default docs/obstacles.png)")
     ap.add_argument("--steps", type=int, nargs="+", default=[40, 80, 120], help="control steps whose rollouts are drawn")
@@ -84,7 +85,7 @@ def main(argv=None) -> int:
     hull = sc.plant_vehicle().hull
     cfg = MPPIConfig(state_weights=sc.state_weights, store_rollouts=True, seed=args.seed)
     snaps = Snapshots(args.steps, args.rollouts)
-    result = run(sc, make_controller("mppi", sc, config=cfg), recorder=snaps)
+    result = run(sc, make_controller("mppi", sc, config=cfg), recorder=snaps, progress=Progress(1).start(args.scenario))
     fig, axs = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True)
     cmap = plt.get_cmap("viridis")
     for ax, (j, label) in zip(axs, [(1, "y (m)"), (2, "z (m)")]):
