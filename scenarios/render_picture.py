@@ -62,11 +62,6 @@ def draw_hull(ax, hull, state, axes, **style):
 
 
 def main(argv=None) -> int:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     ap = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     ap.add_argument("--scenario", default="obstacles-over-under", help="scenario to draw (default obstacles-over-under)")
     ap.add_argument("--out", default="docs/obstacles.png", help="PNG file to write (default docs/obstacles.png)")
@@ -77,6 +72,13 @@ def main(argv=None) -> int:
     ap.add_argument("--force", action="store_true", help="overwrite an existing picture")
     ap.add_argument("-v", "--verbose", action="store_true", help="show Warp's own messages (banner, compilation)")
     args = ap.parse_args(argv)
+    try:
+        import matplotlib
+    except ImportError:
+        raise SystemExit("render_picture.py: error: it needs matplotlib: pip install '.[plot]'") from None
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
     quiet_warp(verbose=args.verbose)
     out = pathlib.Path(args.out)
     if out.exists() and not args.force:
