@@ -80,7 +80,7 @@ def sphere_coverage(vehicle: Vehicle) -> tuple[float, float, str]:
 
 
 def _vec(v) -> str:
-    return "(" + ", ".join(f"{x:.5g}" if x != 0 else "0" for x in v) + ")"
+    return "(" + ", ".join(f"{x:.5g}" if abs(x) > 1e-12 else "0" for x in v) + ")"  # no 6e-17 from rotations
 
 
 def report(source, default_noise_std: float | None = None) -> str:
