@@ -4,7 +4,8 @@
 :class:`~warp_mppi.control.MPPIBatch` (one launch of each kernel per control step covers all of them;
 on CUDA one graph); PID and cascade-PID environments run per environment in Python (they are cheap).
 The plants step batched: one :class:`~warp_mppi.sim.Simulator` per distinct plant (vehicle,
-buoyancy, physics step) in the batch, each advancing all of its environments in one launch per step.
+buoyancy, plant damping and added-mass scales, physics step) in the batch, each advancing all of its
+environments in one launch per step.
 Environment i of a batch gives the same time series and metrics as :func:`~warp_mppi.experiments.run`
 of the same scenario, controller, configuration and noise seed alone (bit-identical on the CPU); only
 the compute times differ: an MPPI environment's ``compute_ms`` is the time of the batched command
@@ -216,10 +217,11 @@ class _BatchRun:
             )  # fmt: skip
             for i in self.mppi:
                 set_mission(self.batch.env(self.slot[i]), scenarios[i])
-        # plants: one batched simulator per (vehicle, buoyancy, physics step)
+        # plants: one batched simulator per (vehicle, buoyancy, plant scales, physics step)
         groups: dict[tuple, list[int]] = {}
         for i, sc in enumerate(scenarios):
-            groups.setdefault((sc.vehicle, sc.buoyancy, sc.physics_dt), []).append(i)
+            key = (sc.vehicle, sc.buoyancy, sc.plant_damping_scale, sc.plant_added_mass_scale, sc.physics_dt)
+            groups.setdefault(key, []).append(i)
         self.groups = []
         for rows in groups.values():
             sc = scenarios[rows[0]]

@@ -53,6 +53,9 @@ class Scenario:
             tether, a step disturbance); empty for none.
         thruster_health: per-thruster health (one value per thruster of the vehicle) in [0, 1], or
             None for all healthy.
+        plant_damping_scale: factors (one, or six per axis) on the plant's linear and quadratic damping
+            while MPPI's model keeps the file's (``damping_scale`` of :func:`warp_mppi.vehicles.load`), or None.
+        plant_added_mass_scale: factors (one or six) on the plant's added mass, or None.
         description: one line for ``warp-mppi list``.
     """
 
@@ -72,6 +75,8 @@ class Scenario:
     thruster_health: tuple | None = None
     path: Path | None = None
     trajectory: Trajectory | None = None
+    plant_damping_scale: tuple | None = None
+    plant_added_mass_scale: tuple | None = None
     description: str = ""
 
     def __post_init__(self):
@@ -93,6 +98,11 @@ class Scenario:
         if not wps:
             raise ValueError("waypoints must hold at least one goal state (or give a path or trajectory)")
         set_("waypoints", wps)
+        for name in ("plant_damping_scale", "plant_added_mass_scale"):
+            value = getattr(self, name)
+            if value is not None:
+                scale = checks.vector(name, [value] * 6 if np.ndim(value) == 0 else value, 6, low=0.0, strict=True)
+                set_(name, tuple(float(v) for v in scale))  # the range is checked by plant_vehicle()
         set_("start", checks.state(self.start, name="start"))
         plant = self.plant_vehicle()  # checks the vehicle and the buoyancy name
         if self.buoyancy is None:  # the file's stated default, else its first variant, else as written
@@ -142,7 +152,8 @@ class Scenario:
 
     def plant_vehicle(self) -> Vehicle:
         """The plant: the vehicle's "plant" variant with the scenario's buoyancy."""
-        return vehicles.load(self.vehicle, variant="plant", buoyancy=self.buoyancy)
+        return vehicles.load(self.vehicle, variant="plant", buoyancy=self.buoyancy,
+                             damping_scale=self.plant_damping_scale, added_mass_scale=self.plant_added_mass_scale)
 
     def controller_vehicle(self) -> Vehicle:
         """MPPI's prediction model: the vehicle's "controller" variant, whatever the plant's buoyancy."""
@@ -264,12 +275,13 @@ _FILE_KEYS = {
     "name", "waypoints", "start", "vehicle", "buoyancy", "obstacles", "duration", "control_period", "physics_dt",
     "current", "state_weights", "switch_distance", "thruster_health", "external_forces", "description", "path",
     "trajectory",
+    "plant_damping_scale", "plant_added_mass_scale",
 }  # fmt: skip
 _MISSION_KEYS = ("waypoints", "path", "trajectory")  # a file holds exactly one
 
 
 _FILE_STRINGS = {"name", "vehicle", "buoyancy", "description"}  # every other value is a number or a list of them
-_FILE_NULLABLE = {"current", "thruster_health"}
+_FILE_NULLABLE = {"current", "thruster_health", "plant_damping_scale", "plant_added_mass_scale"}
 MAX_FILE_ENTRIES = 1_000_000
 MAX_FILE_INT = 10**18  # integers beyond this are refused by magnitude (no float overflow later)
 

@@ -547,8 +547,40 @@ def is_builtin(name) -> bool:
     return isinstance(name, str) and _ALIASES.get(name, name) in _BUILTIN_FILES
 
 
+MAX_SCALE = 100.0  # damping_scale / added_mass_scale factors lie in [1 / MAX_SCALE, MAX_SCALE]
+
+
+def _scales(ctx: str, key: str, value) -> np.ndarray | None:
+    """A modifier's per-axis factors: None (no change), one number for all six axes or six numbers, each
+    finite and in [1 / MAX_SCALE, MAX_SCALE]."""
+    if value is None:
+        return None
+    what = f"a number or 6 numbers (one per axis: {', '.join(AXES)})"
+    if isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_)):
+        return np.full(6, _number(ctx, key, value, low=1.0 / MAX_SCALE, high=MAX_SCALE, what=" (a factor)"))
+    if isinstance(value, (str, bytes, dict, bool, np.bool_)) or not hasattr(value, "__len__"):
+        raise VehicleFileError(ctx, key, f"must be {what}, got {_kind(value)}")
+    items = list(value)
+    if len(items) != 6:
+        raise VehicleFileError(ctx, key, f"must be {what}, got {len(items)} values")
+    return np.array([_number(ctx, f"{key}[{i}]", x, low=1.0 / MAX_SCALE, high=MAX_SCALE, what=" (a factor)")
+                     for i, x in enumerate(items)])  # fmt: skip
+
+
+def _scaled(a: np.ndarray, s: np.ndarray | None) -> np.ndarray:
+    """S^1/2 A S^1/2 with S = diag(s): the diagonal entry i times s_i, an off-diagonal ij times
+    sqrt(s_i s_j), so that a symmetric (positive definite) matrix stays so."""
+    if s is None:
+        return a
+    r = np.sqrt(s)
+    out = a * np.outer(r, r)
+    np.fill_diagonal(out, np.diag(a) * s)  # exactly s_i times the file's value
+    return out
+
+
 def load(source, *, variant: str = "plant", buoyancy: str | None = None, payload_kg: float = 0.0,
-         extra_buoyancy_n: float = 0.0) -> Vehicle:  # fmt: skip
+         extra_buoyancy_n: float = 0.0, damping_scale=None, linear_damping_scale=None, quadratic_damping_scale=None,
+         added_mass_scale=None) -> Vehicle:  # fmt: skip
     """Load a vehicle from a built-in name or a YAML vehicle file.
 
     Args:
@@ -563,10 +595,20 @@ def load(source, *, variant: str = "plant", buoyancy: str | None = None, payload
         payload_kg: mass (kg) added at the CoG on top of the variant, volume unchanged, so the net
             buoyancy drops by payload_kg * g. May be negative as long as the mass stays > 0.
         extra_buoyancy_n: buoyancy (N) added on top (the volume grows by extra / (rho g)).
+        damping_scale: factors on the file's damping, linear and quadratic: one number for every axis or
+            six (x, y, z, roll, pitch, yaw), each in [0.01, 100]; None for none. Diagonal entry i is
+            multiplied by s_i, an off-diagonal entry ij by sqrt(s_i s_j) (``S^1/2 D S^1/2``, which keeps
+            a symmetric positive definite matrix so). A model-mismatch study scales the plant's and
+            leaves the controller's as written.
+        linear_damping_scale, quadratic_damping_scale: the same for the linear or the quadratic
+            damping alone, on top of ``damping_scale``.
+        added_mass_scale: the same for the added mass M_A (one number or six, in [0.01, 100]);
+            M_RB + M_A must stay positive definite.
 
     Returns:
         The :class:`Vehicle`; its ``buoyancy`` label is the variant name, or ``"custom"`` when no variant
-        applies or ``payload_kg``/``extra_buoyancy_n`` are non-zero.
+        applies or ``payload_kg``/``extra_buoyancy_n`` are non-zero. Its ``source`` ends with
+        `` (damping x ..., added mass x ...)`` when a scale modifier applies.
 
     Raises:
         VehicleFileError: (a ValueError) naming the file, the key path and the problem.
@@ -595,6 +637,25 @@ def load(source, *, variant: str = "plant", buoyancy: str | None = None, payload
     tag = name if name is not None and payload == 0.0 and extra == 0.0 else "custom"
 
     inertia, added, d_lin, d_quad = spec.inertia, spec.added_mass, spec.damping_linear, spec.damping_quadratic
+    both = _scales(ctx, "damping_scale", damping_scale)
+    lin = _scales(ctx, "linear_damping_scale", linear_damping_scale)
+    quad = _scales(ctx, "quadratic_damping_scale", quadratic_damping_scale)
+    mass_scale = _scales(ctx, "added_mass_scale", added_mass_scale)
+    combine = lambda a, b: a if b is None else b if a is None else a * b  # noqa: E731
+    lin, quad = combine(both, lin), combine(both, quad)
+    d_lin, d_quad, added = _scaled(d_lin, lin), _scaled(d_quad, quad), _scaled(added, mass_scale)
+    if mass_scale is not None:
+        m_rb = np.block([[mass * np.eye(3), -mass * _skew(spec.r_g)], [mass * _skew(spec.r_g), inertia]])
+        _check_spd(ctx, "added_mass_scale", m_rb + added, "the total mass matrix M_RB + M_A with the scaled added mass")
+    if lin is not None and quad is not None and np.array_equal(lin, quad):
+        modifiers = [f"damping x {_fmt_scale(lin)}"]
+    else:
+        modifiers = [f"{what} x {_fmt_scale(s)}" for what, s in (("linear damping", lin), ("quadratic damping", quad))
+                     if s is not None]  # fmt: skip
+    if mass_scale is not None:
+        modifiers.append(f"added mass x {_fmt_scale(mass_scale)}")
+    if modifiers:
+        label = f"{label} ({', '.join(modifiers)})"
     if variant == "controller":
         if spec.diagonal:
             inertia, added, d_lin, d_quad = (np.diag(np.diag(a)) for a in (inertia, added, d_lin, d_quad))
@@ -608,6 +669,10 @@ def load(source, *, variant: str = "plant", buoyancy: str | None = None, payload
         buoyancy_variants={k: dataclasses.asdict(v) for k, v in spec.variants.items()},
         density=spec.density, gravity=spec.gravity, source=label, noise_std=spec.noise_std,
     )  # fmt: skip
+
+
+def _fmt_scale(s: np.ndarray) -> str:
+    return f"{s[0]:g}" if np.all(s == s[0]) else "(" + ", ".join(f"{v:g}" for v in s) + ")"
 
 
 BUOYANCIES = ("neutral", "negative", "positive", "stock")  # the RexROV2 file's buoyancy variants
