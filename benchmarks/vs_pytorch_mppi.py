@@ -29,6 +29,7 @@ import numpy as np
 from warp_mppi import files, rexrov2
 from warp_mppi.devices import quiet_warp
 from warp_mppi.control import MPPIConfig, MPPIController
+from warp_mppi.control.mppi import default_state_weights, default_terminal_weights
 from warp_mppi.state import make_goal
 
 GOAL = make_goal([10.0, 0.0, -50.0])
@@ -49,8 +50,8 @@ def torch_model(torch, device):
     buoy, net = float(v.buoyancy_force), float(v.net_buoyancy)
     limits = torch.tensor(v.action_limits, **f)
     cfg = MPPIConfig()
-    q = torch.tensor(cfg.state_weights, **f)
-    qt = torch.tensor(cfg.terminal_weights, **f)
+    q = torch.tensor(default_state_weights(cfg, v), **f)
+    qt = torch.tensor(default_terminal_weights(cfg, v), **f)
     goal = torch.tensor(GOAL, **f)
 
     def deriv(x, tau):

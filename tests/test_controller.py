@@ -41,7 +41,7 @@ def reference_costs(ctl, x0, plan, noise, samples, goals=None):
     """Costs of ``samples`` in float64; ``goals`` (T, 13): the desired state after each step (None:
     the goal at every step)."""
     cfg, v = ctl.config, ctl.vehicle
-    q, qt = np.array(cfg.state_weights), np.array(cfg.terminal_weights)
+    q, qt = ctl.state_weights, ctl.terminal_weights  # the config's, or resolved for the vehicle
     lim, std = ctl.action_limits, ctl.noise_std
     goals = np.tile(ctl.goal, (cfg.horizon, 1)) if goals is None else goals
 

@@ -56,6 +56,7 @@ from ..vehicles import Vehicle
 from .estimator import observer
 
 PAPER_STATE_WEIGHTS = (10.0, 10.0, 10.0, 100.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0)
+REFERENCE_LENGTH = 2.6  # m, the RexROV2's hull length, for which PAPER_STATE_WEIGHTS were tuned
 TAILS = ("zeros", "hold", "hover")
 COLLISION_BODIES = ("point", "vehicle")
 PRESETS = ("default", "paper")
@@ -98,9 +99,13 @@ class MPPIConfig:
         noise_std: std of the action noise per axis in normalised action units (fraction of the
             action limits), scalar or 6 values, > 0; None = what the vehicle file recommends
             (``mppi.noise_std``), else 0.25.
-        state_weights: diagonal Q (10) of e = [p - p_g (3); theta (1); nu - nu_g (6)], >= 0.
+        state_weights: diagonal Q (10) of e = [p - p_g (3); theta (1); nu - nu_g (6)], >= 0; None (the
+            default) = the paper's Q scaled for the controller's vehicle when it is built
+            (:func:`vehicle_state_weights`: the position and linear-velocity weights divided by
+            (hull length / 2.6 m)^2, so that errors count in vehicle lengths as they do for the
+            RexROV2, which keeps the paper's numbers); :meth:`paper` pins the paper's.
         terminal_weights: diagonal weights (10) of the terminal cost, >= 0; None = 100 x the pose part
-            of ``state_weights`` and zero on velocity, as the paper's code.
+            of the (resolved) stage weights and zero on velocity, as the paper's code.
         action_limits: symmetric wrench limits (6) in N and N m, > 0; None = the vehicle's.
         integrator: "euler", "rk2" (Heun) or "rk4" for the prediction model.
         smoothing: (window, order) of a Savitzky-Golay filter over the plan (window odd,
@@ -146,7 +151,7 @@ class MPPIConfig:
     dt: float = 0.1
     temperature: float = 0.02
     noise_std: float | Sequence[float] | None = None
-    state_weights: Sequence[float] = PAPER_STATE_WEIGHTS
+    state_weights: Sequence[float] | None = None
     terminal_weights: Sequence[float] | None = None
     action_limits: Sequence[float] | None = None
     integrator: str = "rk2"
@@ -182,10 +187,12 @@ class MPPIConfig:
         set_("temperature", checks.number("temperature", self.temperature, low=MIN_TEMPERATURE, high=MAX_TEMPERATURE))
         if self.noise_std is not None:
             set_("noise_std", tuple(checks.vector("noise_std", self.noise_std, 6, low=0.0, strict=True)))
-        set_("state_weights", tuple(checks.vector("state_weights", self.state_weights, 10, low=0.0)))
-        if self.terminal_weights is None:
-            set_("terminal_weights", tuple(100.0 * w for w in self.state_weights[:4]) + (0.0,) * 6)
-        set_("terminal_weights", tuple(checks.vector("terminal_weights", self.terminal_weights, 10, low=0.0)))
+        if self.state_weights is not None:
+            set_("state_weights", tuple(checks.vector("state_weights", self.state_weights, 10, low=0.0)))
+            if self.terminal_weights is None:
+                set_("terminal_weights", terminal_weights_for(self.state_weights))
+        if self.terminal_weights is not None:
+            set_("terminal_weights", tuple(checks.vector("terminal_weights", self.terminal_weights, 10, low=0.0)))
         if self.action_limits is not None:
             limits = checks.vector("action_limits", self.action_limits, 6, low=0.0, strict=True)
             if np.any(limits > checks.MAX_WRENCH) or np.any(limits < 1e-6):
@@ -228,9 +235,11 @@ class MPPIConfig:
     def paper(cls, **changes) -> MPPIConfig:
         """The settings of the paper's code (Nicolay et al., mppi-rexrov2 ``marine_paper.default.yaml``):
         the vehicle as a point without collision margin, no disturbance estimate, zero tail, no
-        smoothing, lambda 0.06 on normalised costs and per-axis noise (0.01, 0.01, 0.05, 0.01, 0.01,
-        0.01) x 25, i.e. heave five times the other axes. ``changes`` override fields."""
+        smoothing, lambda 0.06 on normalised costs, per-axis noise (0.01, 0.01, 0.05, 0.01, 0.01,
+        0.01) x 25, i.e. heave five times the other axes, and the paper's Q
+        (:data:`PAPER_STATE_WEIGHTS`, whatever the vehicle). ``changes`` override fields."""
         paper = dict(temperature=0.06, noise_std=PAPER_NOISE_STD, smoothing=None, tail="zeros",
+                     state_weights=PAPER_STATE_WEIGHTS,
                      estimate_disturbance=False, collision_body="point", vehicle_radius=0.0,
                      collision_margin=0.0)  # fmt: skip
         return cls(**{**paper, **changes})
@@ -327,6 +336,37 @@ def _info_of(out: np.ndarray) -> BatchInfo:
 PER_ENV_FIELDS = ("seed", "temperature", "noise_std", "state_weights", "terminal_weights", "smoothing")
 _OBSTACLE_BYTES = 32  # kernels/costs.py Obstacle: kind, p1, p2, radius
 _STRUCT_BYTES = 256  # the per-environment Sampling and CostWeights structs, rounded up
+
+
+def terminal_weights_for(state_weights) -> tuple:
+    """The default terminal weights of stage weights Q (10): 100 x its pose part, zero on velocity."""
+    return tuple(100.0 * float(w) for w in state_weights[:4]) + (0.0,) * 6
+
+
+def vehicle_state_weights(vehicle: Vehicle, weights=PAPER_STATE_WEIGHTS) -> tuple:
+    """Stage weights Q (10) for ``vehicle``: ``weights`` (tuned for the RexROV2) with the position and
+    linear-velocity weights divided by s^2, s = hull length / :data:`REFERENCE_LENGTH` (2.6 m), so
+    that the cost counts errors in vehicle lengths as it does for the RexROV2 (s = 1: unchanged)."""
+    if not isinstance(vehicle, Vehicle):
+        raise TypeError(f"vehicle must be a warp_mppi.vehicles.Vehicle, got {type(vehicle).__name__}")
+    q = checks.vector("weights", weights, 10, low=0.0).astype(float)
+    scale = float(vehicle.hull.size[0]) / REFERENCE_LENGTH
+    q[[0, 1, 2, 4, 5, 6]] /= scale**2
+    return tuple(float(v) for v in q)
+
+
+def default_state_weights(config: MPPIConfig, vehicle: Vehicle) -> tuple:
+    """(10,) the stage weights a controller of ``config`` uses with ``vehicle``: the config's, else
+    :func:`vehicle_state_weights` of the vehicle."""
+    return config.state_weights if config.state_weights is not None else vehicle_state_weights(vehicle)
+
+
+def default_terminal_weights(config: MPPIConfig, vehicle: Vehicle) -> tuple:
+    """(10,) the terminal weights a controller of ``config`` uses with ``vehicle``: the config's, else
+    100 x the pose part of :func:`default_state_weights`."""
+    if config.terminal_weights is not None:
+        return config.terminal_weights
+    return terminal_weights_for(default_state_weights(config, vehicle))
 
 
 def default_noise_std(config: MPPIConfig, vehicle: Vehicle) -> np.ndarray:
@@ -464,11 +504,11 @@ class _MPPIBase:
         self._noise_std = (np.tile(default_noise_std(cfg, vehicle), (E, 1)) if noise_std is None
                            else _env_rows("noise_std", noise_std, E, 6, low=0.0, strict=True,
                                           high=float(np.finfo(np.float32).max)))  # fmt: skip
-        self._state_weights = (np.tile(np.array(cfg.state_weights), (E, 1)) if state_weights is None
+        self._state_weights = (np.tile(np.array(default_state_weights(cfg, vehicle)), (E, 1)) if state_weights is None
                                else _env_rows("state_weights", state_weights, E, 10, low=0.0))  # fmt: skip
         if terminal_weights is None:
-            terminal_weights = (np.tile(np.array(cfg.terminal_weights), (E, 1)) if state_weights is None else
-                                np.hstack([100.0 * self._state_weights[:, :4], np.zeros((E, 6))]))  # fmt: skip
+            terminal_weights = (np.tile(np.array(default_terminal_weights(cfg, vehicle)), (E, 1)) if state_weights is None
+                                else np.hstack([100.0 * self._state_weights[:, :4], np.zeros((E, 6))]))  # fmt: skip
         self._terminal_weights = _env_rows("terminal_weights", terminal_weights, E, 10, low=0.0)
         if smoothing is None:
             smoothing = [cfg.smoothing] * E
@@ -941,6 +981,16 @@ class _EnvAccess:
         return self._engine._noise_std[self._index].copy()
 
     @property
+    def state_weights(self) -> np.ndarray:
+        """(10,) the stage weights Q in use (the config's, or resolved for the vehicle)."""
+        return self._engine._state_weights[self._index].copy()
+
+    @property
+    def terminal_weights(self) -> np.ndarray:
+        """(10,) the terminal weights in use."""
+        return self._engine._terminal_weights[self._index].copy()
+
+    @property
     def info(self) -> StepInfo | None:
         """Statistics of the last command, or None before the first."""
         eng = self._engine
@@ -1153,8 +1203,8 @@ class MPPIBatch(_MPPIBase):
         return cls(first, vehicle, goals, obstacles, current=current,
                    seeds=[c.seed for c in configs], temperature=[c.temperature for c in configs],
                    noise_std=[default_noise_std(c, vehicle) for c in configs],
-                   state_weights=[c.state_weights for c in configs],
-                   terminal_weights=[c.terminal_weights for c in configs],
+                   state_weights=[default_state_weights(c, vehicle) for c in configs],
+                   terminal_weights=[default_terminal_weights(c, vehicle) for c in configs],
                    smoothing=[c.smoothing for c in configs])  # fmt: skip
 
     @staticmethod

@@ -9,6 +9,7 @@ import pathlib
 import numpy as np
 
 from .. import checks, files, vehicles
+from ..control.mppi import REFERENCE_LENGTH, vehicle_state_weights
 from ..obstacles import Cylinder, check_obstacles
 from ..obstacles import from_dict as obstacle_from_dict
 from ..reference import Path, Trajectory, end_state, path_from_dict, trajectory_from_dict
@@ -163,9 +164,6 @@ class Scenario:
         return dataclasses.replace(self, **changes)
 
 
-REFERENCE_LENGTH = 2.6  # m, the RexROV2's hull length: built-in scenarios are drawn for it
-
-
 @dataclasses.dataclass(frozen=True)
 class _BuiltIn:
     """A built-in scenario drawn for the RexROV2, scaled to other vehicles by s = hull length / 2.6 m:
@@ -191,11 +189,10 @@ class _BuiltIn:
             limits = vehicles.load(vehicle).action_limits
             fields["external_forces"] = tuple((t, tuple(np.asarray(w) * limits)) for t, w in fields["external_forces"])
         description = self.description + ("" if scale == 1.0 else f" (distances x {scale:.3g} for {vehicle})")
-        weights = np.array(TASK_WEIGHTS)
-        weights[[0, 1, 2, 4, 5, 6]] /= scale**2
+        weights = vehicle_state_weights(vehicles.load(vehicle), TASK_WEIGHTS)
         waypoints = () if self.goal is None else (make_state(at(self.goal)),)
         return Scenario(name=name, waypoints=waypoints, vehicle=vehicle, obstacles=obstacles,
-                        description=description, switch_distance=0.5 * scale, state_weights=tuple(weights),
+                        description=description, switch_distance=0.5 * scale, state_weights=weights,
                         **fields)  # fmt: skip
 
 
