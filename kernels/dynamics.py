@@ -57,6 +57,27 @@ class VehicleModel:
     mass_inv_diag: wp.spatial_vector
 
 
+@wp.struct
+class ModelCorrection:
+    """An online correction of the damping diagonals of a :class:`VehicleModel` (added to them by
+    :func:`corrected_model`; see warp_mppi/control/estimator.py)."""
+
+    linear: wp.spatial_vector  # added to the linear damping diagonal, N/(m/s) and N m/(rad/s)
+    quadratic: wp.spatial_vector  # added to the quadratic damping diagonal, N/(m/s)^2 and N m/(rad/s)^2
+
+
+@wp.func
+def corrected_model(model: VehicleModel, c: ModelCorrection):
+    """``model`` with ``c`` added to the diagonals of its linear and quadratic damping (of the full
+    matrices too, so that it holds whichever ``damping_diagonal`` says is used)."""
+    m = model
+    m.damping_linear = model.damping_linear + c.linear
+    m.damping_quadratic = model.damping_quadratic + c.quadratic
+    m.damping_linear_full = model.damping_linear_full + wp.diag(c.linear)
+    m.damping_quadratic_full = model.damping_quadratic_full + wp.diag(c.quadratic)
+    return m
+
+
 @wp.func_native(
     """
 #if defined(__CUDA_ARCH__)

@@ -1,10 +1,12 @@
-"""Disturbance observer and holding wrench of the MPPI prediction model (one thread per environment,
-first launch of a command; see :mod:`warp_mppi.control.estimator` for the equations and constants)."""
+"""Model estimator and holding wrench of the MPPI prediction model (one thread per environment, first
+launch of a command; see :mod:`warp_mppi.control.estimator` for the equations and constants)."""
 
 import warp as wp
 
 from .dynamics import (
+    ModelCorrection,
     VehicleModel,
+    corrected_model,
     current_flag,
     integrate,
     restoring_wrench,
@@ -20,13 +22,23 @@ wp.set_module_options({"enable_backward": False})
 
 @wp.struct
 class Observer:
-    """Constants of the observer."""
+    """Constants of the estimator."""
 
-    gain: float  # alpha in (0, 1]: the fraction of the innovation taken per command (0: off)
+    gain: float  # alpha in (0, 1]: the constant wrench's fraction of the innovation per command (0: off)
     bound: wp.spatial_vector  # |d_i| <= bound_i (world force N, body moment N m)
     action_scale: wp.spatial_vector  # physical wrench per unit action (N, N m)
     dt: float  # s, command period
     method: int  # integrator id of the prediction model
+    adapt: int  # 1: estimate the damping correction as well (recursive least squares)
+    forget: float  # lambda in (0, 1]: RLS forgetting factor per excited command
+    speed: wp.spatial_vector  # v_c per axis (m/s, rad/s): the regressors are nu / v_c and |nu| nu / v_c^2
+    gate: wp.spatial_vector  # the damping of axis i is updated only while |nu_i| >= gate_i (m/s, rad/s)
+    linear_low: wp.spatial_vector  # bounds of the linear damping correction (N/(m/s), N m/(rad/s))
+    linear_high: wp.spatial_vector
+    quadratic_low: wp.spatial_vector  # bounds of the quadratic damping correction
+    quadratic_high: wp.spatial_vector
+    steady: float  # with adapt: the constant of axis i is updated only while |u_k-1 - u_k-2|_i <= steady x limit_i
+    prior: wp.vec3  # P_0: variances of the normalised parameters (linear, quadratic, constant), N^2 per unit
 
 
 @wp.func
@@ -35,6 +47,44 @@ def mass_times(model: VehicleModel, a: wp.spatial_vector):
     if model.diagonal != 0:
         return wp.cw_mul(model.mass_rb_diag + model.mass_added_diag, a)
     return model.mass_rb * a + model.mass_added * a
+
+
+@wp.func
+def relative_twist(x: vec13, current: wp.vec3, has_current: int):
+    """nu_r = nu - [R^T v_c; 0]: the twist the damping acts on."""
+    nu = state_twist(x)
+    if has_current != 0:
+        v_c = wp.quat_rotate_inv(state_quat(x), current)
+        nu = nu - wp.spatial_vector(v_c[0], v_c[1], v_c[2], 0.0, 0.0, 0.0)
+    return nu
+
+
+@wp.func
+def capped(P: wp.mat33, j: int, cap: float):
+    """P with row and column j scaled so that P[j, j] <= cap (D P D, D diagonal <= 1: stays PSD)."""
+    if P[j, j] > cap:
+        r = wp.sqrt(cap / P[j, j])
+        for i in range(3):
+            P[i, j] = P[i, j] * r
+            P[j, i] = P[j, i] * r
+    return P
+
+
+@wp.kernel
+def reset_estimate_kernel(
+    obs: Observer,
+    env: int,
+    correction: wp.array(dtype=ModelCorrection),
+    covariance: wp.array2d(dtype=wp.mat33),
+    last_command: wp.array(dtype=wp.spatial_vector),
+):
+    """Zero the damping correction and the last command, restart the covariance at P_0 of environment ``env`` + thread
+    (launch with dim = 1 for one environment, or env = 0 and dim = E for all)."""
+    e = env + wp.tid()
+    correction[e] = ModelCorrection()
+    last_command[e] = wp.spatial_vector()
+    for i in range(6):
+        covariance[e, i] = wp.diag(obs.prior)
 
 
 @wp.kernel
@@ -47,11 +97,14 @@ def observe_kernel(
     previous: wp.array(dtype=vec13),
     valid: wp.array(dtype=int),
     disturbance: wp.array(dtype=wp.spatial_vector),
+    correction: wp.array(dtype=ModelCorrection),
+    covariance: wp.array2d(dtype=wp.mat33),
+    last_command: wp.array(dtype=wp.spatial_vector),
     hold: wp.array(dtype=wp.spatial_vector),
 ):
-    """Environment e: update ``disturbance[e]`` from the measured ``x0[e]`` and its last command
-    (``out[e, 0:6]``), then write the normalised wrench that holds the model still at x0[e]'s
-    attitude into ``hold[e]``.
+    """Environment e: update ``disturbance[e]`` (and, with ``obs.adapt``, ``correction[e]`` and
+    ``covariance[e, :]``) from the measured ``x0[e]`` and its last command (``out[e, 0:6]``), then write
+    the normalised wrench that holds the model still at x0[e]'s attitude into ``hold[e]``.
 
     The update is skipped on the first command after a reset (``valid[e]`` 0) and when the
     measurement equals the previous one exactly (a held measurement carries no information). Launch
@@ -60,6 +113,8 @@ def observe_kernel(
     env = wp.tid()
     x = x0[env]
     d = disturbance[env]
+    u = wp.spatial_vector(out[env, 0], out[env, 1], out[env, 2], out[env, 3], out[env, 4], out[env, 5])
+    du = u - last_command[env]  # the command's change: thruster lag makes the innovation unreliable
     if obs.gain > 0.0 and valid[env] != 0:
         held = int(1)
         p = previous[env]
@@ -67,19 +122,57 @@ def observe_kernel(
             if p[i] != x[i]:
                 held = 0
         if held == 0:
-            u = wp.spatial_vector(out[env, 0], out[env, 1], out[env, 2], out[env, 3], out[env, 4], out[env, 5])
             c = current[env]
-            predicted = integrate(model, p, u, c, d, obs.dt, obs.method, current_flag(c))
+            has_c = current_flag(c)
+            corr = correction[env]
+            m = corrected_model(model, corr)
+            predicted = integrate(m, p, u, c, d, obs.dt, obs.method, has_c)
             # generalised force the model lacked, in the body frame at the measured attitude
             e = mass_times(model, state_twist(x) - state_twist(predicted)) / obs.dt
-            f = wp.quat_rotate(state_quat(x), spatial_top(e))
-            m = spatial_bottom(e)
-            step = wp.spatial_vector(f[0], f[1], f[2], m[0], m[1], m[2])
-            d = d + obs.gain * step
+            # the twist the damping acted on over the period (mean of the two measurements)
+            nu = 0.5 * (relative_twist(p, c, has_c) + relative_twist(x, c, has_c))
+            step = wp.spatial_vector()  # the constant wrench's change, body frame
+            for i in range(6):
+                if obs.adapt != 0 and wp.abs(nu[i]) >= obs.gate[i]:
+                    # RLS with forgetting on y = e_i, phi = [-s, -|s| s, 1], s = nu_i / v_c,
+                    # theta = [dl_i v_c, dq_i v_c^2, constant]
+                    s = nu[i] / obs.speed[i]
+                    phi = wp.vec3(-s, -wp.abs(s) * s, 0.0)
+                    P = covariance[env, i]
+                    Pphi = P * phi
+                    k = Pphi / (obs.forget + wp.dot(phi, Pphi))
+                    theta = k * e[i]
+                    P = (P - wp.outer(k, Pphi)) / obs.forget
+                    P = 0.5 * (P + wp.transpose(P))
+                    for j in range(3):  # no wind-up of a direction the motion does not excite
+                        P = capped(P, j, obs.prior[j])
+                    covariance[env, i] = P
+                    v = obs.speed[i]
+                    corr.linear[i] = wp.clamp(corr.linear[i] + theta[0] / v, obs.linear_low[i], obs.linear_high[i])
+                    corr.quadratic[i] = wp.clamp(corr.quadratic[i] + theta[1] / (v * v), obs.quadratic_low[i],
+                                                 obs.quadratic_high[i])  # fmt: skip
+                    step[i] = theta[2]
+                else:
+                    # slow (or no adaptation): the constant alone, the first-order filter of the innovation,
+                    # with adaptation while the command holds steady
+                    if obs.adapt == 0 or wp.abs(du[i]) <= obs.steady * obs.action_scale[i]:
+                        step[i] = obs.gain * e[i]
+                    if obs.adapt != 0:
+                        P = covariance[env, i]
+                        for j in range(2):
+                            P[j, 2] = 0.0
+                            P[2, j] = 0.0
+                        P[2, 2] = obs.prior[2]
+                        covariance[env, i] = P
+            correction[env] = corr
+            f = wp.quat_rotate(state_quat(x), spatial_top(step))
+            mo = spatial_bottom(step)
+            d = d + wp.spatial_vector(f[0], f[1], f[2], mo[0], mo[1], mo[2])
             for i in range(6):
                 d[i] = wp.clamp(d[i], -obs.bound[i], obs.bound[i])
             disturbance[env] = d
     previous[env] = x
+    last_command[env] = u
     valid[env] = 1
     q = state_quat(x)
     f_b = wp.quat_rotate_inv(q, spatial_top(d))

@@ -3,7 +3,7 @@
 import warp as wp
 
 from .costs import CostWeights, Obstacle, collision_depth, stage_cost, terminal_cost
-from .dynamics import VehicleModel, current_flag, integrate, state_position, vec13
+from .dynamics import ModelCorrection, VehicleModel, corrected_model, current_flag, integrate, state_position, vec13
 
 # CUDA only (Warp ignores it for CPU builds): approximate division, square root and logarithm. The
 # rollout of K = 2000 samples is latency-bound on a GPU; this takes a command from 0.131 to 0.097 ms on
@@ -115,7 +115,8 @@ class RolloutInputs:
     dimension E): ``weights[e]``, ``sampling[e]``, the state ``x0[e]``, the reference
     ``reference[e, t]`` (the desired state after step t, kernels/reference.py), the plan
     ``plan[e, :]``, the noise seed ``seed[e]``, ``current[e]`` (world, m/s), ``disturbance[e]``
-    (world force N, body moment N m) and the first ``obstacle_count[e]`` obstacles of
+    (world force N, body moment N m), ``correction[e]`` (the damping correction the estimator learnt,
+    added to the model's, :func:`~kernels.dynamics.corrected_model`) and the first ``obstacle_count[e]`` obstacles of
     ``obstacles[e, :]``; the model and the ``body`` spheres are shared. Outputs: costs[e, k],
     noise[e, :, k], collided[e, k], escape[e, k] and, if ``store_positions``, positions[e, k, 0..T]."""
 
@@ -128,6 +129,7 @@ class RolloutInputs:
     seed: wp.array(dtype=int)
     current: wp.array(dtype=wp.vec3)
     disturbance: wp.array(dtype=wp.spatial_vector)
+    correction: wp.array(dtype=ModelCorrection)
     obstacles: wp.array2d(dtype=Obstacle)
     obstacle_count: wp.array(dtype=int)
     body: wp.array(dtype=wp.vec4)
@@ -162,6 +164,7 @@ def rollout_kernel(args: RolloutInputs, sample_offset: int):
     s = args.seed[e]
     c = args.current[e]
     d = args.disturbance[e]
+    model = corrected_model(args.model, args.correction[e])
     has_c = current_flag(c)
     env_obstacles = args.obstacles[e]
     n_obstacles = args.obstacle_count[e]
@@ -174,7 +177,7 @@ def rollout_kernel(args: RolloutInputs, sample_offset: int):
         eps = sample_noise(s, k, t, horizon, sp.noise_std)
         args.noise[e, t, k] = eps
         g = args.reference[e, t]
-        x, step_cost = sample_step(args.model, w, sp, x, g, args.plan[e, t], eps, c, d, sp.method, has_c)
+        x, step_cost = sample_step(model, w, sp, x, g, args.plan[e, t], eps, c, d, sp.method, has_c)
         p = state_position(x)
         if args.store_positions != 0:
             args.positions[e, k, t + 1] = p
@@ -208,6 +211,7 @@ def plan_rollout_kernel(
     plan: wp.array2d(dtype=wp.spatial_vector),
     current: wp.array(dtype=wp.vec3),
     disturbance: wp.array(dtype=wp.spatial_vector),
+    correction: wp.array(dtype=ModelCorrection),
     env_offset: int,
     states: wp.array2d(dtype=vec13),
 ):
@@ -218,8 +222,9 @@ def plan_rollout_kernel(
     x = x0[e]
     c = current[e]
     has_c = current_flag(c)
+    m = corrected_model(model, correction[e])
     states[e, 0] = x
     for t in range(plan.shape[1]):
         tau = wp.cw_mul(clip_action(plan[e, t]), sp.action_scale)
-        x = integrate(model, x, tau, c, disturbance[e], sp.dt, sp.method, has_c)
+        x = integrate(m, x, tau, c, disturbance[e], sp.dt, sp.method, has_c)
         states[e, t + 1] = x

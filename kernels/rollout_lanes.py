@@ -36,7 +36,7 @@ per lane from the vector loop.
 import warp as wp
 
 from .costs import obstacle_distance, sphere_center, terminal_cost
-from .dynamics import current_flag, state_position, state_quat, vec13
+from .dynamics import corrected_model, current_flag, state_position, state_quat, vec13
 from .rollout import ESCAPE_STEP, RolloutInputs, sample_noise, sample_step
 
 LANES = 16  # samples per thread: a multiple of the vector width (8 floats in ymm, 16 in zmm)
@@ -100,8 +100,8 @@ def make_kernel(
         c = args.current[e]
         if current_flag(c) != has_current:
             return  # the other kernel's environment
+        model = corrected_model(args.model, args.correction[e])  # the environment's damping correction
         # constants of this kernel: the branches on them fold away inside the lane loops
-        model = args.model
         model.diagonal = diagonal
         model.damping_diagonal = damping_diagonal
         horizon = args.plan.shape[1]

@@ -119,6 +119,12 @@ class MPPIConfig:
             (:mod:`warp_mppi.control.estimator`).
         disturbance_time_constant: time constant tau (s, >= dt) of the estimate's filter.
         disturbance_bound: |d_i| limit (6: world force N, body moment N m, > 0); None = the action limits.
+        adapt_damping: with ``estimate_disturbance``, also learn a per-axis correction of the model's
+            linear and quadratic damping online (recursive least squares with forgetting, bounded so
+            that the damping stays dissipative; :mod:`warp_mppi.control.estimator`); every rollout
+            then uses the corrected model at its own velocities.
+        adaptation_time_constant: memory (s, >= dt) of the damping correction: forgetting factor
+            lambda = 1 - dt / adaptation_time_constant per command in which the axis moves.
         collision_body: "point": the reference point, inflated by ``vehicle_radius``, as the paper;
             "vehicle": the vehicle's collision spheres placed by each sampled pose.
         vehicle_radius: radius (m, >= 0) of the point body.
@@ -162,6 +168,8 @@ class MPPIConfig:
     estimate_disturbance: bool = True
     disturbance_time_constant: float = 2.0
     disturbance_bound: Sequence[float] | None = None
+    adapt_damping: bool = True
+    adaptation_time_constant: float = 5.0
     collision_body: str = "vehicle"
     vehicle_radius: float = 0.0
     collision_margin: float | None = None
@@ -211,6 +219,11 @@ class MPPIConfig:
         if tau < self.dt:
             raise ValueError(f"disturbance_time_constant must be >= dt = {self.dt:g} s, got {tau:g}")
         set_("disturbance_time_constant", tau)
+        set_("adapt_damping", checks.flag("adapt_damping", self.adapt_damping))
+        tau_a = checks.positive("adaptation_time_constant (s)", self.adaptation_time_constant)
+        if tau_a < self.dt:
+            raise ValueError(f"adaptation_time_constant must be >= dt = {self.dt:g} s, got {tau_a:g}")
+        set_("adaptation_time_constant", tau_a)
         if self.disturbance_bound is not None:
             set_("disturbance_bound", tuple(checks.vector("disturbance_bound", self.disturbance_bound, 6, low=0.0,
                                                           strict=True)))  # fmt: skip
@@ -239,7 +252,7 @@ class MPPIConfig:
         0.01) x 25, i.e. heave five times the other axes, and the paper's Q
         (:data:`PAPER_STATE_WEIGHTS`, whatever the vehicle). ``changes`` override fields."""
         paper = dict(temperature=0.06, noise_std=PAPER_NOISE_STD, smoothing=None, tail="zeros",
-                     state_weights=PAPER_STATE_WEIGHTS,
+                     state_weights=PAPER_STATE_WEIGHTS, adapt_damping=False,
                      estimate_disturbance=False, collision_body="point", vehicle_radius=0.0,
                      collision_margin=0.0)  # fmt: skip
         return cls(**{**paper, **changes})
@@ -544,7 +557,8 @@ class _MPPIBase:
         self._action_scale = wp.spatial_vector(*limits)
         bound = limits if cfg.disturbance_bound is None else np.array(cfg.disturbance_bound)
         self._observer = observer(enabled=cfg.estimate_disturbance, time_constant=cfg.disturbance_time_constant,
-                                  bound=bound, action_scale=limits, dt=cfg.dt, method=method)  # fmt: skip
+                                  bound=bound, action_scale=limits, dt=cfg.dt, method=method, vehicle=vehicle,
+                                  adapt=cfg.adapt_damping, adaptation_time_constant=cfg.adaptation_time_constant)  # fmt: skip
         # one filter per distinct smoothing setting; environment e uses filters[filter_index[e]]
         settings = list(dict.fromkeys(self._smoothing))
         filters = np.stack([savgol_matrix(T + 1, *s) if s else np.eye(T + 1) for s in settings])
@@ -579,6 +593,9 @@ class _MPPIBase:
             self._current = _Rows(E, wp.vec3, 3, dev)
             self._disturbance = _Rows(E, wp.spatial_vector, 6, dev)
             self._hold = wp.zeros(E, dtype=wp.spatial_vector)  # normalised holding wrench (tail "hover")
+            self._correction = wp.zeros(E, dtype=dynamics.ModelCorrection)  # the damping correction
+            self._covariance = wp.zeros((E, 6), dtype=wp.mat33)  # its RLS covariance, per axis
+            self._last_command = wp.zeros(E, dtype=wp.spatial_vector)  # the estimator's u_k-2 (N, N m)
             self._previous = wp.zeros(E, dtype=dynamics.vec13)  # the observer's previous measurement
             self._previous_valid = wp.zeros(E, dtype=int)
             self._obstacles = wp.zeros((E, cfg.max_obstacles), dtype=kcosts.Obstacle)
@@ -634,6 +651,7 @@ class _MPPIBase:
         args.model, args.weights, args.sampling, args.x0 = self._model, self._weights, self._sampling, self._x0
         args.reference, args.plan, args.seed, args.current = self._reference, self._plan, self._seed, self._current.array
         args.disturbance, args.obstacles, args.obstacle_count = self._disturbance.array, self._obstacles, self._obstacle_count
+        args.correction = self._correction
         args.body, args.store_positions = self._body, int(cfg.store_rollouts)
         args.costs, args.noise, args.collided = self._costs, self._noise, self._collided
         args.escape, args.positions = self._escape, self._positions
@@ -731,6 +749,9 @@ class _MPPIBase:
                 self._write_track([e], progress=0.0, segment=0, anchor=-1.0)
         if self.config.estimate_disturbance:
             self._disturbance.write(rows, np.zeros((len(rows), 6)))
+            for first, count in ([(0, self.n_envs)] if len(rows) == self.n_envs else [(e, 1) for e in rows]):
+                wp.launch(estimate.reset_estimate_kernel, dim=count, inputs=[self._observer, first],
+                          outputs=[self._correction, self._covariance, self._last_command], device=self.device)  # fmt: skip
         self._last_out[rows] = 0.0
         self._warned[rows] = False
 
@@ -754,7 +775,8 @@ class _MPPIBase:
     def _launch_observe(self, record: bool = False) -> wp.Launch | None:
         return wp.launch(estimate.observe_kernel, dim=self.n_envs,
                          inputs=[self._model, self._observer, self._x0, self._current.array, self._out],
-                         outputs=[self._previous, self._previous_valid, self._disturbance.array, self._hold],
+                         outputs=[self._previous, self._previous_valid, self._disturbance.array, self._correction,
+                                  self._covariance, self._last_command, self._hold],
                          device=self.device, record_cmd=record)  # fmt: skip
 
     def _launch_reference(self, record: bool = False) -> wp.Launch | None:
@@ -866,11 +888,16 @@ class _MPPIBase:
             rollout.plan_rollout_kernel,
             dim=count,
             inputs=[self._model, self._sampling, self._predict_x0.array, self._plan, self._current.array,
-                    self._disturbance.array, first],
+                    self._disturbance.array, self._correction, first],
             outputs=[self._predicted],
             device=self.device,
         )  # fmt: skip
         return self._predicted.numpy()[first : first + count].astype(np.float64)
+
+    def _model_corrections(self) -> np.ndarray:
+        """(E, 2, 6) damping corrections (linear, quadratic) from the device."""
+        c = self._correction.numpy()
+        return np.stack([np.asarray(c["linear"], dtype=np.float64), np.asarray(c["quadratic"], dtype=np.float64)], axis=1)
 
     @staticmethod
     def _weights_of(w: np.ndarray) -> np.ndarray:
@@ -972,6 +999,14 @@ class _EnvAccess:
     def current(self) -> np.ndarray:
         """(3,) world-frame current (m/s) in the prediction model."""
         return self._engine._current.read()[self._index]
+
+    @property
+    def model_correction(self) -> np.ndarray:
+        """(2, 6) the damping correction learnt online (``adapt_damping``), added to the diagonals of
+        the model's damping in every rollout: row 0 linear (N/(m/s), N m/(rad/s)), row 1 quadratic
+        (N/(m/s)^2, N m/(rad/s)^2), per axis x, y, z, roll, pitch, yaw. Zeros without adaptation.
+        The constant part of the estimate is :attr:`disturbance`."""
+        return self._engine._model_corrections()[self._index]
 
     # -- inspection ------------------------------------------------------------------------------
 
@@ -1333,6 +1368,11 @@ class MPPIBatch(_MPPIBase):
     def disturbance(self) -> np.ndarray:
         """(E, 6) generalised forces in the prediction model: world force (N), body moment (N m)."""
         return self._disturbance.read()
+
+    @property
+    def model_correction(self) -> np.ndarray:
+        """(E, 2, 6) damping corrections learnt online (see :attr:`MPPIController.model_correction`)."""
+        return self._model_corrections()
 
     def reset(self, envs=None) -> None:
         """Zero the plans of ``envs`` (None: all), restart their seeds and statistics; with
