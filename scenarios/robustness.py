@@ -1,10 +1,12 @@
 """Robustness suite on the obstacle layout: constant 0.3 m/s current across the path, one failed
-thruster, Gaussian noise on the measured state, and a plant whose buoyancy differs from the MPPI model
-(negative or positive while the model is neutral). Success = final position error < 0.2 m with no
-hull collision (on a path or trajectory also: completed); every condition runs over --seeds seeds for
-MPPI, PID and cascade PID. --layout runs the suite on another task (e.g. ``survey``).
+thruster, Gaussian noise on the measured state, a plant whose buoyancy differs from the MPPI model
+(negative or positive while the model is neutral), and a plant whose hydrodynamics differ from it
+(mismatch: per-axis damping scales drawn log-uniformly in [0.5, 2], added-mass scales uniformly in
+[0.7, 1.5], per seed). Success = final position error < 0.2 m with no hull collision (on a path or
+trajectory also: completed); every condition runs over --seeds seeds for MPPI, PID and cascade PID.
+--layout runs the suite on another task (e.g. ``survey``).
 
-    python scenarios/robustness.py [--seeds 20] [--conditions current thruster noise buoyancy]
+    python scenarios/robustness.py [--seeds 20] [--conditions current thruster noise buoyancy mismatch]
         [--controllers mppi pid cascade] [--layout obstacles] [--device cpu] [--duration S] [--out DIR]
         [--batch N] [--ray ADDRESS]
 
@@ -24,7 +26,7 @@ from warp_mppi.experiments.study import (
 )
 from warp_mppi.experiments import CONTROLLERS, get_scenario
 
-CONDITIONS = ("current", "thruster", "noise", "buoyancy")
+CONDITIONS = ("current", "thruster", "noise", "buoyancy", "mismatch")
 STATE_NOISE = (0.05,) * 3 + (0.005,) * 4 + (0.02,) * 6  # m, quaternion units, m/s and rad/s
 
 
@@ -42,6 +44,10 @@ def condition_case(condition: str, seed: int, thrusters: int) -> dict:
         return {"scenario_changes": {"thruster_health": tuple(health)}}
     if condition == "noise":
         return {"state_noise": STATE_NOISE}
+    if condition == "mismatch":  # damping (linear and quadratic together) and added mass, per axis
+        damping = tuple(float(v) for v in np.exp(rng.uniform(np.log(0.5), np.log(2.0), 6)))
+        added = tuple(float(v) for v in rng.uniform(0.7, 1.5, 6))
+        return {"scenario_changes": {"plant_damping_scale": damping, "plant_added_mass_scale": added}}
     return {"buoyancy": "negative" if seed % 2 == 0 else "positive"}
 
 

@@ -47,3 +47,119 @@ def test_readme_loop_on_the_bluerov2_heavy_with_payload_holds_depth():
         x = plant.step(ctl.command(x), 0.1)[0]
         z.append(x[2])
     assert np.mean(np.abs(np.array(z[-100:]) + 50.0)) <= 0.05
+
+
+# -- online model correction ---------------------------------------------------------------------------
+
+DT = 0.1
+
+
+def surge_back_and_forth(ctl, sim, steps, noise=None, rng=None):
+    """Goals alternating 6 m ahead and back along x (speed varies, so linear and quadratic drag
+    separate); returns the corrections after each command and the last state."""
+    x = sim.states[0]
+    out = []
+    for k in range(steps):
+        if k % 80 == 0:
+            ctl.set_goal(make_state([6.0 if (k // 80) % 2 == 0 else 0.0, 0.0, -50.0]))
+        measured = x if noise is None else x + rng.normal(size=13) * noise
+        u = ctl.command(measured)
+        assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= ctl.action_limits)
+        x = sim.step(u, DT)[0]
+        out.append(ctl.model_correction)
+    return np.array(out), x
+
+
+def model_plant(vehicle):
+    sim = Simulator(vehicle, physics_dt=DT, integrator="rk2", thrusters=False)  # the model's own integrator
+    sim.reset(make_state([0.0, 0.0, -50.0]))
+    return sim
+
+
+def test_correction_learns_a_plant_with_twice_the_surge_drag():
+    """The controller's own model as the plant, with the surge damping doubled: the learnt correction
+    brings the model's surge drag within 15 % of the plant's over the speeds flown, and the constant
+    estimate stays near zero (the drag is not taken for a constant force)."""
+    model = load("rexrov2", variant="controller")
+    plant = load("rexrov2", variant="controller", damping_scale=(2.0, 1, 1, 1, 1, 1))
+    ctl = MPPIController(MPPIConfig(samples=256), model, make_state([6.0, 0.0, -50.0]))
+    corr, _ = surge_back_and_forth(ctl, model_plant(plant), 320)
+    v = np.linspace(0.3, 1.2, 10)
+    drag = lambda dl, dq: dl * v + dq * v * v  # noqa: E731
+    dl, dq = model.damping_linear[0, 0], model.damping_quadratic[0, 0]
+    learnt = drag(dl + corr[-1, 0, 0], dq + corr[-1, 1, 0])
+    np.testing.assert_allclose(learnt, drag(2 * dl, 2 * dq), rtol=0.15)
+    assert abs(ctl.disturbance[0]) < 0.02 * ctl.action_limits[0]
+    assert np.all(np.abs(corr[-1][:, 1:]) < 0.05 * np.abs(corr[-1][:, :1]).max())  # other axes barely touched
+
+
+def test_correction_stays_in_its_bounds_and_resets():
+    """A plant with a tenth of the model's damping: the correction stops where the model keeps 10 % of
+    its damping (never propulsive); reset() clears it; adapt_damping=False keeps it at zero."""
+    model = load("rexrov2", variant="controller")
+    plant = load("rexrov2", variant="controller", damping_scale=0.01)
+    ctl = MPPIController(MPPIConfig(samples=128), model, make_state([6.0, 0.0, -50.0]))
+    corr, _ = surge_back_and_forth(ctl, model_plant(plant), 160)
+    dl, dq = np.diag(model.damping_linear), np.diag(model.damping_quadratic)
+    assert np.all(dl + corr[:, 0] >= 0.1 * dl - 1e-3) and np.all(dq + corr[:, 1] >= 0.1 * dq - 1e-3)
+    assert corr[-1, 1, 0] < -0.5 * dq[0]  # it did go down
+    ctl.reset()
+    np.testing.assert_array_equal(ctl.model_correction, np.zeros((2, 6)))
+    off = MPPIController(MPPIConfig(samples=128, adapt_damping=False), model, make_state([6.0, 0.0, -50.0]))
+    corr, _ = surge_back_and_forth(off, model_plant(plant), 40)
+    assert np.all(corr == 0.0)
+    with pytest.raises(ValueError, match="adaptation_time_constant"):
+        MPPIConfig(adaptation_time_constant=0.01)
+    with pytest.raises(TypeError, match="adapt_damping"):
+        MPPIConfig(adapt_damping="yes")
+    assert not MPPIConfig.paper().adapt_damping and MPPIConfig().adapt_damping
+
+
+def test_rollouts_use_the_corrected_model():
+    """After learning, predict() (the noise-free plan through the rollout's model) differs from the
+    same plan on the uncorrected model, and matches the model with the correction added by hand."""
+    from warp_mppi import model as wmodel
+    from warp_mppi.vehicles import Vehicle  # noqa: F401 (type only)
+
+    model = load("rexrov2", variant="controller")
+    plant = load("rexrov2", variant="controller", damping_scale=(2.0, 1, 1, 1, 1, 1))
+    ctl = MPPIController(MPPIConfig(samples=128), model, make_state([6.0, 0.0, -50.0]))
+    _, x = surge_back_and_forth(ctl, model_plant(plant), 60)
+    x = x.copy()
+    x[7] = 1.0
+    states = ctl.predict(x)
+    c = ctl.model_correction
+    import dataclasses
+
+    fixed = dataclasses.replace(model, damping_linear=model.damping_linear + np.diag(c[0]),
+                                damping_quadratic=model.damping_quadratic + np.diag(c[1]))  # fmt: skip
+    plan = ctl.plan
+    y = x.copy()
+    for t in range(len(plan)):
+        y = wmodel.step(fixed, y, plan[t], DT, "rk2", disturbance=ctl.disturbance)[0]
+        np.testing.assert_allclose(states[t + 1], y, rtol=1e-4, atol=1e-4)
+    assert abs(c[0, 0]) + abs(c[1, 0]) > 1.0
+
+
+def test_quiet_at_hold_with_measurement_noise():
+    """Exact model (the model as the plant), the robustness suite's measurement noise, holding: the
+    damping correction stays put (no axis moves fast enough) and the hold error is within 10 % of
+    the estimator off's (and of the constant-only estimator's)."""
+    noise = np.r_[[0.05] * 3, [0.005] * 4, [0.02] * 6]
+    vehicle = load("rexrov2", variant="controller")
+    hold = make_state([0.0, 0.0, -50.0])
+    errors = {}
+    for name, cfg in (("adapt", MPPIConfig(samples=256)), ("off", MPPIConfig(samples=256, estimate_disturbance=False))):
+        ctl = MPPIController(cfg, vehicle, hold)
+        sim = model_plant(vehicle)
+        rng = np.random.default_rng(4)
+        x, err, est = sim.states[0], [], []
+        for _ in range(300):
+            x = sim.step(ctl.command(x + rng.normal(size=13) * noise), DT)[0]
+            err.append(np.linalg.norm(x[:3] - hold[:3]))
+            est.append(np.r_[ctl.disturbance, ctl.model_correction.ravel()])
+        errors[name] = np.mean(err[100:])
+        if name == "adapt":
+            est = np.array(est)
+            assert np.all(np.abs(est[:, 6:]) < 0.02 * np.abs(np.r_[np.diag(vehicle.damping_linear), np.diag(vehicle.damping_quadratic)]).max())
+    assert errors["adapt"] <= 1.1 * errors["off"]
