@@ -6,6 +6,8 @@
     warp-mppi run SCENARIO [--vehicle NAME|FILE] [--controller mppi|pid|cascade] [--buoyancy ...] [--device ...]
                   [--samples K] [--horizon T] [--duration S] [--seed N] [--record PATH]
                   [--cpu-rollout lanes|scalar] [--path FILE] [--json PATH] [--force]
+    warp-mppi identify [LOG] --vehicle NAME|FILE [--output FITTED.yaml] [--manoeuvre SCENARIO.yaml]
+                  [--physics-dt S] [--force]
 
 Errors (unknown names, bad values, unwritable or clashing paths) print one line and exit with status
 2 before anything runs or is written; a failure while running (a full disk, a run-away plant) prints
@@ -61,7 +63,45 @@ def _parser() -> Parser:
                         "file's path mapping (points, speed, heading, corner_radius); the run lasts the path's time "
                         "+ 15 %% + 20 s unless --duration")  # fmt: skip
     r.add_argument("--json", metavar="PATH", default=None, help="write the metrics as JSON")
+    i = sub.add_parser("identify", help="fit damping, added mass and buoyancy to a log (warp_mppi.identify)")
+    i.add_argument("log", nargs="?", default=None,
+                   help="CSV log: time, x0 ... x12, and thruster forces f0 ... or the wrench u0 ... u5 (result CSVs qualify)")  # fmt: skip
+    i.add_argument("--vehicle", required=True, help="built-in vehicle name or vehicle YAML file (the rigid body and the start)")
+    i.add_argument("--output", metavar="FITTED.yaml", default=None, help="write the vehicle file with the fitted values")
+    i.add_argument("--manoeuvre", metavar="SCENARIO.yaml", default=None,
+                   help="write the excitation manoeuvre (a scenario file) to fly for the log")  # fmt: skip
+    i.add_argument("--physics-dt", type=float, default=None, metavar="S",
+                   help="the log comes from warp_mppi's simulator with this physics_dt (its thruster lag is "
+                        "stepped); default: real thrusters (a continuous lag)")  # fmt: skip
+    i.add_argument("--force", action="store_true", help="overwrite existing output files")
     return p
+
+
+def _identify(args) -> int:
+    from . import identify  # NumPy only; imported when asked for
+
+    vehicle = vehicles.load(args.vehicle)  # a bad name or file: VehicleFileError, exit 2
+    if args.log is None and args.manoeuvre is None:
+        raise UsageError("identify needs a LOG to fit, --manoeuvre PATH to write the excitation manoeuvre, or both")
+    if args.output is not None and args.log is None:
+        raise UsageError("--output needs a LOG to fit")
+    if args.physics_dt is not None and not 0.0 < args.physics_dt <= 1.0:
+        raise UsageError(f"--physics-dt must lie in (0, 1] s, got {args.physics_dt:g}")
+    check_distinct({"--output": args.output, "--manoeuvre": args.manoeuvre},
+                   {**input_files(vehicle=args.vehicle), **({"log": args.log} if args.log else {})})  # fmt: skip
+    out = claim_output(args.output, args.force, "fitted vehicle file") if args.output else None
+    man = claim_output(args.manoeuvre, args.force, "excitation scenario") if args.manoeuvre else None
+    if man is not None:
+        identify.write_excitation(man, args.vehicle, force=args.force)
+        print(f"excitation manoeuvre written to {man}; fly it and log time, state and thruster forces")
+    if args.log is None:
+        return 0
+    result = identify.fit(vehicle, identify.read_csv(args.log, vehicle, thrust_substep=args.physics_dt))
+    print(result.table(vehicle))
+    if out is not None:
+        files.write_text(out, identify.fitted_vehicle_text(args.vehicle, result, str(args.log)), overwrite=args.force)
+        print(f"fitted vehicle written to {out}")
+    return 0
 
 
 def _progress(step: int, total: int) -> None:
@@ -99,6 +139,8 @@ def _run(argv, program: bool = False) -> int:
     args = _parser().parse_args(argv)
     if program:
         quiet_warp(verbose=getattr(args, "verbose", False))
+    if args.command == "identify":
+        return _identify(args)
     if args.command == "list":
         print("vehicles:")
         for name in vehicles.builtin_vehicles():
