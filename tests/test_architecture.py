@@ -34,6 +34,7 @@ LAYERS = [
     {"control"},
     {"record"},
     {"experiments"},
+    {"identify"},
     {"cli"},
     {"ros"},
 ]

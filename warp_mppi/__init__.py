@@ -14,6 +14,7 @@ Layout (each module imports only from those above it in this list)::
     record              Rerun recordings (uses only the Controller protocol)
     experiments         scenarios, runner (single and batched), metrics, result files, the scripts'
                         harness, studies as Ray tasks (Ray imported only when asked for)
+    identify            least-squares identification of damping, added mass and buoyancy from logs (NumPy)
     cli                 the ``warp-mppi`` command
 """
 

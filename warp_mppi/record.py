@@ -17,6 +17,8 @@ Entity layout (timelines ``step`` and ``sim_time``)::
     plots/cost                  Scalars min, mean rollout cost (sampling controllers)
     plots/ess                   Scalars effective sample size (sampling controllers)
     plots/disturbance           Scalars estimated disturbance: world force X Y Z (N), body moment K M N (N m)
+    plots/model_correction      Scalars the damping correction learnt online (controllers with a
+                                ``model_correction``, e.g. MPPI): linear and quadratic, per axis
     plots/compute_ms            Scalars time per command (ms)
     plots/cross_track           Scalars cross-track error (m) against the path (with a path or trajectory)
 
@@ -106,6 +108,9 @@ def weight_colors(weights: np.ndarray) -> np.ndarray:
 _AXIS_COLORS = [(228, 26, 28), (77, 175, 74), (55, 126, 184)]
 _PALETTE = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75),
             (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207)]  # fmt: skip
+
+
+MODEL_CORRECTION_SERIES = [f"{kind} {a}" for kind in ("linear", "quadratic") for a in ("X", "Y", "Z", "K", "M", "N")]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -285,6 +290,8 @@ class Recorder:
         series = {p.entity: p for p in plots_for(self.vehicle, self.scenario)}  # per entity (its views agree)
         for entity, p in series.items():
             rec.log(f"plots/{entity}", rr.SeriesLines(names=list(p.names), colors=list(p.colors)), static=True)
+        # the damping correction (controllers with a model_correction): logged, not in the default layout
+        rec.log("plots/model_correction", rr.SeriesLines(names=MODEL_CORRECTION_SERIES), static=True)
 
     def _set_time(self, step: int, sim_time: float) -> None:
         self.rec.set_time("step", sequence=step)
@@ -382,6 +389,9 @@ class Recorder:
         info = controller.info
         self._scalars("plots/ess", k, sim_time, [info.ess])
         self._scalars("plots/disturbance", k, sim_time, controller.disturbance)
+        correction = getattr(controller, "model_correction", None)
+        if correction is not None:
+            self._scalars("plots/model_correction", k, sim_time, np.ravel(correction))
         if np.isfinite(info.min_cost):
             self._scalars("plots/cost", k, sim_time, [info.min_cost, info.mean_cost])
         rr, rec = self.rr, self.rec

@@ -28,6 +28,7 @@ __all__ = [
     "Simulator",
     "Sphere",
     "disturbance_of",
+    "model_correction_of",
     "get_scenario",
     "load_obstacles",
     "load_vehicle",
@@ -66,6 +67,18 @@ def make_config(preset: str, **changes) -> MPPIConfig:
     if preset not in PRESETS:
         raise ValueError(f"preset must be one of {', '.join(PRESETS)}; got {preset!r}")
     return MPPIConfig.preset(preset, **changes)
+
+
+def model_correction_of(controller) -> np.ndarray:
+    """The controller's damping correction (12,): linear then quadratic diagonal, x ... yaw (the same
+    numbers in FLU and FRD: diagonal coefficients), NaN where it has none."""
+    c = getattr(controller, "model_correction", None)
+    if c is None:
+        return np.full(12, np.nan)
+    try:
+        return np.asarray(c, dtype=np.float64).reshape(12)
+    except (TypeError, ValueError):
+        return np.full(12, np.nan)
 
 
 def disturbance_of(controller) -> np.ndarray:

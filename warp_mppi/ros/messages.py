@@ -25,6 +25,7 @@ STATUS_FIELDS = (
     "mode", "ess", "min_cost", "mean_cost", "compute_ms", "latency_ms", "odometry_age_s",
     "disturbance_fx", "disturbance_fy", "disturbance_fz", "disturbance_mx", "disturbance_my", "disturbance_mz",
     "goal_distance_m", "callback_errors", "refused_messages",
+    *(f"damping_{kind}_{axis}" for kind in ("linear", "quadratic") for axis in ("x", "y", "z", "roll", "pitch", "yaw")),
 )  # fmt: skip
 MODE_IDLE, MODE_ACTIVE, MODE_STALE, MODE_INVALID = 0.0, 1.0, 2.0, 3.0
 
