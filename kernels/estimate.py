@@ -38,7 +38,7 @@ class Observer:
     quadratic_low: wp.spatial_vector  # bounds of the quadratic damping correction
     quadratic_high: wp.spatial_vector
     steady: float  # with adapt: the constant of axis i is updated only while |u_k-1 - u_k-2|_i <= steady x limit_i
-    prior: wp.vec3  # P_0: variances of the normalised parameters (linear, quadratic, constant), N^2 per unit
+    prior: wp.vec2  # P_0 (and the cap of P's diagonal): variances of the normalised linear and quadratic parameters
 
 
 @wp.func
@@ -60,11 +60,11 @@ def relative_twist(x: vec13, current: wp.vec3, has_current: int):
 
 
 @wp.func
-def capped(P: wp.mat33, j: int, cap: float):
+def capped(P: wp.mat22, j: int, cap: float):
     """P with row and column j scaled so that P[j, j] <= cap (D P D, D diagonal <= 1: stays PSD)."""
     if P[j, j] > cap:
         r = wp.sqrt(cap / P[j, j])
-        for i in range(3):
+        for i in range(2):
             P[i, j] = P[i, j] * r
             P[j, i] = P[j, i] * r
     return P
@@ -75,7 +75,7 @@ def reset_estimate_kernel(
     obs: Observer,
     env: int,
     correction: wp.array(dtype=ModelCorrection),
-    covariance: wp.array2d(dtype=wp.mat33),
+    covariance: wp.array2d(dtype=wp.mat22),
     last_command: wp.array(dtype=wp.spatial_vector),
 ):
     """Zero the damping correction and the last command, restart the covariance at P_0 of environment ``env`` + thread
@@ -98,7 +98,7 @@ def observe_kernel(
     valid: wp.array(dtype=int),
     disturbance: wp.array(dtype=wp.spatial_vector),
     correction: wp.array(dtype=ModelCorrection),
-    covariance: wp.array2d(dtype=wp.mat33),
+    covariance: wp.array2d(dtype=wp.mat22),
     last_command: wp.array(dtype=wp.spatial_vector),
     hold: wp.array(dtype=wp.spatial_vector),
 ):
@@ -134,36 +134,27 @@ def observe_kernel(
             step = wp.spatial_vector()  # the constant wrench's change, body frame
             for i in range(6):
                 if obs.adapt != 0 and wp.abs(nu[i]) >= obs.gate[i]:
-                    # RLS with forgetting on y = e_i, phi = [-s, -|s| s, 1], s = nu_i / v_c,
-                    # theta = [dl_i v_c, dq_i v_c^2, constant]
+                    # moving: the damping alone, RLS with forgetting on y = e_i, phi = [-s, -|s| s],
+                    # s = nu_i / v_c, theta = [dl_i v_c, dq_i v_c^2]
                     s = nu[i] / obs.speed[i]
-                    phi = wp.vec3(-s, -wp.abs(s) * s, 0.0)
+                    phi = wp.vec2(-s, -wp.abs(s) * s)
                     P = covariance[env, i]
                     Pphi = P * phi
                     k = Pphi / (obs.forget + wp.dot(phi, Pphi))
                     theta = k * e[i]
                     P = (P - wp.outer(k, Pphi)) / obs.forget
                     P = 0.5 * (P + wp.transpose(P))
-                    for j in range(3):  # no wind-up of a direction the motion does not excite
+                    for j in range(2):  # no wind-up of a direction the motion does not excite
                         P = capped(P, j, obs.prior[j])
                     covariance[env, i] = P
                     v = obs.speed[i]
                     corr.linear[i] = wp.clamp(corr.linear[i] + theta[0] / v, obs.linear_low[i], obs.linear_high[i])
                     corr.quadratic[i] = wp.clamp(corr.quadratic[i] + theta[1] / (v * v), obs.quadratic_low[i],
                                                  obs.quadratic_high[i])  # fmt: skip
-                    step[i] = theta[2]
-                else:
+                elif obs.adapt == 0 or wp.abs(du[i]) <= obs.steady * obs.action_scale[i]:
                     # slow (or no adaptation): the constant alone, the first-order filter of the innovation,
-                    # with adaptation while the command holds steady
-                    if obs.adapt == 0 or wp.abs(du[i]) <= obs.steady * obs.action_scale[i]:
-                        step[i] = obs.gain * e[i]
-                    if obs.adapt != 0:
-                        P = covariance[env, i]
-                        for j in range(2):
-                            P[j, 2] = 0.0
-                            P[2, j] = 0.0
-                        P[2, 2] = obs.prior[2]
-                        covariance[env, i] = P
+                    # with adaptation only while the command holds steady
+                    step[i] = obs.gain * e[i]
             correction[env] = corr
             f = wp.quat_rotate(state_quat(x), spatial_top(step))
             mo = spatial_bottom(step)

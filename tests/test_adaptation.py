@@ -82,7 +82,7 @@ def test_correction_learns_a_plant_with_twice_the_surge_drag():
     estimate stays near zero (the drag is not taken for a constant force)."""
     model = load("rexrov2", variant="controller")
     plant = load("rexrov2", variant="controller", damping_scale=(2.0, 1, 1, 1, 1, 1))
-    ctl = MPPIController(MPPIConfig(samples=256), model, make_state([6.0, 0.0, -50.0]))
+    ctl = MPPIController(MPPIConfig(samples=256, adapt_damping=True), model, make_state([6.0, 0.0, -50.0]))
     corr, _ = surge_back_and_forth(ctl, model_plant(plant), 320)
     v = np.linspace(0.3, 1.2, 10)
     drag = lambda dl, dq: dl * v + dq * v * v  # noqa: E731
@@ -98,21 +98,21 @@ def test_correction_stays_in_its_bounds_and_resets():
     its damping (never propulsive); reset() clears it; adapt_damping=False keeps it at zero."""
     model = load("rexrov2", variant="controller")
     plant = load("rexrov2", variant="controller", damping_scale=0.01)
-    ctl = MPPIController(MPPIConfig(samples=128), model, make_state([6.0, 0.0, -50.0]))
+    ctl = MPPIController(MPPIConfig(samples=128, adapt_damping=True), model, make_state([6.0, 0.0, -50.0]))
     corr, _ = surge_back_and_forth(ctl, model_plant(plant), 160)
     dl, dq = np.diag(model.damping_linear), np.diag(model.damping_quadratic)
     assert np.all(dl + corr[:, 0] >= 0.1 * dl - 1e-3) and np.all(dq + corr[:, 1] >= 0.1 * dq - 1e-3)
     assert corr[-1, 1, 0] < -0.5 * dq[0]  # it did go down
     ctl.reset()
     np.testing.assert_array_equal(ctl.model_correction, np.zeros((2, 6)))
-    off = MPPIController(MPPIConfig(samples=128, adapt_damping=False), model, make_state([6.0, 0.0, -50.0]))
+    off = MPPIController(MPPIConfig(samples=128), model, make_state([6.0, 0.0, -50.0]))  # the default: off
     corr, _ = surge_back_and_forth(off, model_plant(plant), 40)
     assert np.all(corr == 0.0)
     with pytest.raises(ValueError, match="adaptation_time_constant"):
         MPPIConfig(adaptation_time_constant=0.01)
     with pytest.raises(TypeError, match="adapt_damping"):
         MPPIConfig(adapt_damping="yes")
-    assert not MPPIConfig.paper().adapt_damping and MPPIConfig().adapt_damping
+    assert not MPPIConfig.paper().adapt_damping and not MPPIConfig().adapt_damping  # opt-in (currents)
 
 
 def test_rollouts_use_the_corrected_model():
@@ -123,7 +123,7 @@ def test_rollouts_use_the_corrected_model():
 
     model = load("rexrov2", variant="controller")
     plant = load("rexrov2", variant="controller", damping_scale=(2.0, 1, 1, 1, 1, 1))
-    ctl = MPPIController(MPPIConfig(samples=128), model, make_state([6.0, 0.0, -50.0]))
+    ctl = MPPIController(MPPIConfig(samples=128, adapt_damping=True), model, make_state([6.0, 0.0, -50.0]))
     _, x = surge_back_and_forth(ctl, model_plant(plant), 60)
     x = x.copy()
     x[7] = 1.0
@@ -149,7 +149,8 @@ def test_quiet_at_hold_with_measurement_noise():
     vehicle = load("rexrov2", variant="controller")
     hold = make_state([0.0, 0.0, -50.0])
     errors = {}
-    for name, cfg in (("adapt", MPPIConfig(samples=256)), ("off", MPPIConfig(samples=256, estimate_disturbance=False))):
+    for name, cfg in (("adapt", MPPIConfig(samples=256, adapt_damping=True)),
+                      ("off", MPPIConfig(samples=256, estimate_disturbance=False))):
         ctl = MPPIController(cfg, vehicle, hold)
         sim = model_plant(vehicle)
         rng = np.random.default_rng(4)
@@ -161,5 +162,25 @@ def test_quiet_at_hold_with_measurement_noise():
         errors[name] = np.mean(err[100:])
         if name == "adapt":
             est = np.array(est)
-            assert np.all(np.abs(est[:, 6:]) < 0.02 * np.abs(np.r_[np.diag(vehicle.damping_linear), np.diag(vehicle.damping_quadratic)]).max())
+            largest = max(np.abs(np.diag(vehicle.damping_linear)).max(), np.abs(np.diag(vehicle.damping_quadratic)).max())
+            assert np.all(np.abs(est[:, 6:]) < 0.02 * largest)
     assert errors["adapt"] <= 1.1 * errors["off"]
+
+
+def test_correction_is_recorded(tmp_path):
+    """The recording of an MPPI run holds the damping correction's 12 series, and its last row is
+    the controller's model_correction."""
+    import rerun as rr
+
+    from warp_mppi.experiments import get_scenario, run
+    from warp_mppi.record import Recorder
+
+    sc = get_scenario("forward", duration=3.0, plant_damping_scale=2.0)
+    cfg = MPPIConfig(samples=128, horizon=10, adapt_damping=True)
+    ctl = MPPIController(cfg, sc.controller_vehicle(), sc.waypoints[0])
+    with Recorder(tmp_path / "adapt.rrd", sc, rollouts=0) as rec:
+        run(sc, ctl, recorder=rec)
+    chunks = [c for c in rr.chunk.RrdReader(str(tmp_path / "adapt.rrd")).stream().to_chunks()
+              if c.entity_path == "/plots/model_correction"]  # fmt: skip
+    assert chunks
+    assert np.abs(ctl.model_correction).max() > 0.0  # 2 s at up to 1 m/s against twice the drag

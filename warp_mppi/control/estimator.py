@@ -1,4 +1,5 @@
-"""Offset-free MPPI: an online estimate of the generalised force the prediction model lacks.
+"""Offset-free MPPI: an online estimate of the generalised force the prediction model lacks, and of
+the error of its damping.
 
 Every command first runs ``observe_kernel`` (``kernels/estimate.py``), one thread on the device, inside
 the CUDA graph on GPUs. With the measured state ``x_k``, the previous measured state ``x_{k-1}``, the
@@ -23,6 +24,54 @@ the measurement equals the previous one exactly (a held measurement carries no i
 non-finite state never reaches it (``command`` rejects it). Every rollout of the same command then
 uses ``d`` in the model: ``M nu_dot = ... + [R^T f; m]``.
 
+**Damping correction** (``MPPIConfig(adapt_damping=True)``, with the estimate on; off by default). A
+constant wrench is right for a payload, a buoyancy error or a current, and wrong for drag: when the
+plant's drag differs from the model's, the constant learns a "headwind" during a transit that is
+still in the model while braking. So the innovation is split into what depends on the velocity and
+what does not. Per body axis i (a diagonal model of the drag error, as the damping itself),
+
+    e_i = -dl_i nu_i - dq_i |nu_i| nu_i + c_i + noise,
+
+with ``nu`` the relative twist ``nu - [R^T v_c; 0]`` averaged over the period (the mean of the two
+measurements), ``dl``/``dq`` the corrections of the linear/quadratic damping diagonals and ``c`` the
+constant. The corrections are found by recursive least squares with exponential forgetting
+(Ljung & Soderstrom 1983, *Theory and Practice of Recursive Identification*, ch. 2; Astrom &
+Wittenmark, *Adaptive Control*, 2nd ed. 1995, sec. 2.2), per axis, on normalised regressors
+``phi = [-s, -|s| s]``, ``s = nu_i / v_c,i``, ``v_c`` the axis's top speed (``d_lin v + d_quad v^2`` =
+the action limit), and ``theta = [dl_i v_c, dq_i v_c^2]`` in newtons:
+
+    k = P phi / (lambda + phi^T P phi),   theta += k e_i,   P = (P - k phi^T P) / lambda,
+
+``lambda = 1 - dt / adaptation_time_constant`` (default 5 s). Which part explains the innovation is
+decided by the motion, the only information that separates the two: an axis moving at
+``|nu_i| >= 0.05 v_c,i`` updates its damping and leaves its constant alone; a slow axis updates its
+constant (the filter above) and leaves its damping alone, but only while its command holds steady
+(it changed by at most 0.2 x the limit since the last command: the thrusters' lag, which the model
+lacks, makes the innovation of a step in the command look like a missing force). At hold therefore
+nothing but the constant moves: the measurement noise never reaches the damping (its regression on
+a noisy velocity is biased towards zero damping: ``E[e nu] = -d sigma^2 / 2``), and the estimate is as
+quiet as the constant-only filter. The covariance is kept from winding up where the motion excites
+one direction only (cruise: ``nu`` and ``|nu| nu`` nearly collinear): each diagonal entry is capped at
+its prior, ``P -> D P D`` with D diagonal <= 1 (positive semi-definite stays so). The prior
+``P_0 = diag(1, 8) p_c`` (``p_c = alpha / (1 - alpha)``, the constant filter's gain) favours the
+quadratic term, as the drag of an ROV at its speeds is mostly quadratic. Bounds that keep the model
+physical: a corrected diagonal stays >= 0.1 x the model's (>= 0 where the model has none: the damping
+never turns into propulsion, so a rollout can never gain energy from it) and adds at most 3 action
+limits of drag at v_c. Every rollout of the command integrates the corrected model
+(``kernels/dynamics.py corrected_model``) at its own velocities; the correction lives in device
+arrays (E corrections, E x 6 2 x 2 covariances, E last commands), written by this one-thread-per-
+environment kernel inside the CUDA graph; nothing is allocated per command.
+:attr:`~warp_mppi.control.MPPIController.model_correction` reads it, the recorder logs it
+(``plots/model_correction``) and the ROS 2 status carries it.
+
+Limitation (why it is off by default): an unknown water current is, to a vehicle that moves through
+it, a force that changes with its velocity, and the split above gives it to the damping of the
+moving axes instead of the constant (a vehicle that never holds still never learns the current as a
+constant). In the robustness suite's current condition 2 of 20 runs (seeds 6 and 8) then graze a
+cylinder (hull 0.04 and 0.10 m inside), against none with the constant alone. Estimating the current
+itself (the model takes one) is the way out; until then, turn the correction on where the water is
+still or the current is known to the model (``set_current``).
+
 The same kernel writes the holding wrench ``-(g_rest(q_k) + [R^T f; m])``: what keeps the model still
 at the measured attitude against its restoring force and the estimated disturbance. With
 ``MPPIConfig(tail="hover")`` the step appended to the plan after the shift starts there instead of at
@@ -43,7 +92,7 @@ GATE_FRACTION = 0.05  # the damping of an axis adapts while |nu_i| >= this fract
 LOWEST_DAMPING = 0.1  # a corrected damping diagonal stays >= this fraction of the model's
 HIGHEST_DRAG = 3.0  # ... and adds at most this many action limits of drag at the top speed
 STEADY_COMMAND = 0.2  # the constant of an axis is updated while its command changed by at most this x the limit
-DAMPING_PRIOR = (1.0, 8.0)  # P_0 of the linear and quadratic damping parameters, in units of the constant's
+DAMPING_PRIOR = (1.0, 8.0)  # P_0 of the linear and quadratic damping parameters, in units of p_c = alpha / (1 - alpha)
 
 
 def top_speeds(vehicle: Vehicle, action_limits: np.ndarray) -> np.ndarray:
@@ -96,5 +145,5 @@ def observer(*, enabled: bool, time_constant: float, bound: np.ndarray, action_s
     o.quadratic_high = wp.spatial_vector(*hi_q.astype(np.float32))
     p_constant = alpha / (1.0 - alpha) if 0.0 < alpha < 1.0 else 1.0
     o.steady = STEADY_COMMAND
-    o.prior = wp.vec3(DAMPING_PRIOR[0] * p_constant, DAMPING_PRIOR[1] * p_constant, p_constant)
+    o.prior = wp.vec2(DAMPING_PRIOR[0] * p_constant, DAMPING_PRIOR[1] * p_constant)
     return o

@@ -122,7 +122,10 @@ class MPPIConfig:
         adapt_damping: with ``estimate_disturbance``, also learn a per-axis correction of the model's
             linear and quadratic damping online (recursive least squares with forgetting, bounded so
             that the damping stays dissipative; :mod:`warp_mppi.control.estimator`); every rollout
-            then uses the corrected model at its own velocities.
+            then uses the corrected model at its own velocities. Off by default: it removes the
+            overshoot of a plant with more drag than the model (RexROV2, damping x 2: 0.303 -> 0.009
+            m), but a moving vehicle takes an unknown current for drag (robustness suite, current:
+            20/20 -> 18/20); docs/results.md "Model mismatch".
         adaptation_time_constant: memory (s, >= dt) of the damping correction: forgetting factor
             lambda = 1 - dt / adaptation_time_constant per command in which the axis moves.
         collision_body: "point": the reference point, inflated by ``vehicle_radius``, as the paper;
@@ -168,7 +171,7 @@ class MPPIConfig:
     estimate_disturbance: bool = True
     disturbance_time_constant: float = 2.0
     disturbance_bound: Sequence[float] | None = None
-    adapt_damping: bool = True
+    adapt_damping: bool = False
     adaptation_time_constant: float = 5.0
     collision_body: str = "vehicle"
     vehicle_radius: float = 0.0
@@ -594,7 +597,7 @@ class _MPPIBase:
             self._disturbance = _Rows(E, wp.spatial_vector, 6, dev)
             self._hold = wp.zeros(E, dtype=wp.spatial_vector)  # normalised holding wrench (tail "hover")
             self._correction = wp.zeros(E, dtype=dynamics.ModelCorrection)  # the damping correction
-            self._covariance = wp.zeros((E, 6), dtype=wp.mat33)  # its RLS covariance, per axis
+            self._covariance = wp.zeros((E, 6), dtype=wp.mat22)  # its RLS covariance, per axis
             self._last_command = wp.zeros(E, dtype=wp.spatial_vector)  # the estimator's u_k-2 (N, N m)
             self._previous = wp.zeros(E, dtype=dynamics.vec13)  # the observer's previous measurement
             self._previous_valid = wp.zeros(E, dtype=int)
