@@ -3,6 +3,7 @@ model correction (velocity-dependent damping plus a constant wrench)."""
 
 import numpy as np
 import pytest
+import warp as wp
 from warp_mppi import load
 from warp_mppi.control import MPPIBatch, MPPIConfig, MPPIController
 from warp_mppi.control.mppi import PAPER_STATE_WEIGHTS
@@ -184,3 +185,22 @@ def test_correction_is_recorded(tmp_path):
               if c.entity_path == "/plots/model_correction"]  # fmt: skip
     assert chunks
     assert np.abs(ctl.model_correction).max() > 0.0  # 2 s at up to 1 m/s against twice the drag
+
+
+@pytest.mark.skipif(wp.get_cuda_device_count() == 0, reason="needs a CUDA device")
+def test_cuda_correction_inside_the_graph_equals_eager():
+    """CUDA: with adapt_damping the estimator's RLS runs inside the captured graph; moving measurements
+    give the same commands and correction from the graph as from eager launches. (Not compared with
+    the CPU: the innovation depends on the last command, which CUDA's fast-math rollouts round
+    differently.)"""
+    cfg = MPPIConfig(samples=256, horizon=10, adapt_damping=True, device="cuda:0")
+    model = load("rexrov2", variant="controller")
+    goal = make_state([10.0, 0.0, -50.0])
+    graph, eager = (MPPIController(c, model, goal) for c in (cfg, cfg.replace(cuda_graph=False)))
+    corrections = []
+    for k in range(12):
+        x = make_state([0.08 * k, 0.0, -50.0], twist=(0.8 + 0.03 * k, 0.0, 0.0, 0.0, 0.0, 0.0))
+        np.testing.assert_array_equal(graph.command(x), eager.command(x))
+        corrections.append(graph.model_correction)
+    np.testing.assert_array_equal(graph.model_correction, eager.model_correction)
+    assert np.abs(corrections[-1]).max() > 0.0  # the commands did not match the model: it adapted
