@@ -6,8 +6,8 @@
     warp-mppi run SCENARIO [--vehicle NAME|FILE] [--controller mppi|pid|cascade] [--buoyancy ...] [--device ...]
                   [--samples K] [--horizon T] [--duration S] [--seed N] [--record PATH]
                   [--cpu-rollout lanes|scalar] [--path FILE] [--json PATH] [--force]
-    warp-mppi identify [LOG] --vehicle NAME|FILE [--output FITTED.yaml] [--manoeuvre SCENARIO.yaml]
-                  [--physics-dt S] [--force]
+    warp-mppi identify [LOG.csv|LOG.mcap] --vehicle NAME|FILE [--output FITTED.yaml] [--manoeuvre SCENARIO.yaml]
+                  [--physics-dt S] [--odometry-topic T] [--wrench-topic T] [--force]
 
 Errors (unknown names, bad values, unwritable or clashing paths) print one line and exit with status
 2 before anything runs or is written; a failure while running (a full disk, a run-away plant) prints
@@ -65,7 +65,8 @@ def _parser() -> Parser:
     r.add_argument("--json", metavar="PATH", default=None, help="write the metrics as JSON")
     i = sub.add_parser("identify", help="fit damping, added mass and buoyancy to a log (warp_mppi.identify)")
     i.add_argument("log", nargs="?", default=None,
-                   help="CSV log: time, x0 ... x12, and thruster forces f0 ... or the wrench u0 ... u5 (result CSVs qualify)")  # fmt: skip
+                   help="CSV log (time, x0 ... x12, thruster forces f0 ... or the wrench u0 ... u5; result CSVs qualify) "
+                        "or .mcap with Odometry and WrenchStamped topics (extra mcap)")  # fmt: skip
     i.add_argument("--vehicle", required=True, help="built-in vehicle name or vehicle YAML file (the rigid body and the start)")
     i.add_argument("--output", metavar="FITTED.yaml", default=None, help="write the vehicle file with the fitted values")
     i.add_argument("--manoeuvre", metavar="SCENARIO.yaml", default=None,
@@ -73,6 +74,8 @@ def _parser() -> Parser:
     i.add_argument("--physics-dt", type=float, default=None, metavar="S",
                    help="the log comes from warp_mppi's simulator with this physics_dt (its thruster lag is "
                         "stepped); default: real thrusters (a continuous lag)")  # fmt: skip
+    i.add_argument("--odometry-topic", default=None, help="MCAP: the nav_msgs/Odometry topic (default: the only one)")
+    i.add_argument("--wrench-topic", default=None, help="MCAP: the geometry_msgs/WrenchStamped topic (default: the only one)")
     i.add_argument("--force", action="store_true", help="overwrite existing output files")
     return p
 
@@ -96,7 +99,11 @@ def _identify(args) -> int:
         print(f"excitation manoeuvre written to {man}; fly it and log time, state and thruster forces")
     if args.log is None:
         return 0
-    result = identify.fit(vehicle, identify.read_csv(args.log, vehicle, thrust_substep=args.physics_dt))
+    if str(args.log).endswith(".mcap"):
+        log = identify.read_mcap(args.log, odometry_topic=args.odometry_topic, wrench_topic=args.wrench_topic)
+    else:
+        log = identify.read_csv(args.log, vehicle, thrust_substep=args.physics_dt)
+    result = identify.fit(vehicle, log)
     print(result.table(vehicle))
     if out is not None:
         files.write_text(out, identify.fitted_vehicle_text(args.vehicle, result, str(args.log)), overwrite=args.force)

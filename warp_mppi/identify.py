@@ -18,7 +18,9 @@ dt``, ``nu = (nu_k + nu_k+1) / 2``, the attitude the normalised mean of the two 
 ``tau`` the mean wrench over the interval. With thruster forces in the log, ``tau = B f_mean`` where
 ``f_mean`` is the mean of each thruster's first-order response over the interval (its logged
 forces at the interval's start and end, its time constant from the vehicle file; exact for the
-simulator's thrusters); without them, the commanded wrench. The fit is weighted least squares (each
+simulator's thrusters); without them, the commanded wrench. Logs: a CSV (:func:`read_csv`, the
+project's result CSVs among them) or a ROS 2 MCAP bag with Odometry and WrenchStamped topics
+(:func:`read_mcap`, optional extra ``mcap``). The fit is weighted least squares (each
 axis's rows by the inverse of its residual RMS from an unweighted first pass); the confidence of
 each parameter is its standard error from the weighted normal equations. A parameter that the log
 does not excite has a large standard error: fly :func:`excitation_scenario`.
@@ -197,6 +199,65 @@ def read_csv(path, vehicle: Vehicle, *, thrust_substep: float | None = None) -> 
     else:
         wrenches = rest[:-1]
     return Log(time=t, states=x, wrenches=wrenches)
+
+
+def read_mcap(path, *, odometry_topic: str | None = None, wrench_topic: str | None = None) -> Log:
+    """A :class:`Log` from an MCAP file (ROS 2, CDR) with a ``nav_msgs/msg/Odometry`` topic (pose of the
+    body in the world frame, twist in the body frame, ENU / FLU as REP 103 and the project's ROS 2
+    nodes with ``ned: false``) and a ``geometry_msgs/msg/WrenchStamped`` topic (the body wrench applied,
+    N and N m, held until the next message). The times are the Odometry header stamps; each interval
+    between two odometry messages takes the last wrench stamped at or before its start. Topics:
+    the only one of each type, unless named. Needs the optional extra ``mcap`` (``pip install
+    'warp_mppi[mcap]'``: the mcap and mcap-ros2-support readers)."""
+    try:
+        from mcap.reader import make_reader
+        from mcap_ros2.decoder import DecoderFactory
+    except ImportError:
+        raise ValueError("reading MCAP logs needs the mcap extra: pip install 'warp_mppi[mcap]'") from None
+    p = pathlib.Path(path)
+    if not p.is_file():
+        raise ValueError(f"log {p} cannot be read: no such file")
+    odometry, wrenches, topics = [], [], {}
+    try:
+        with open(p, "rb") as f:
+            messages = list(make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages())
+    except Exception as exc:  # a damaged file: the readers raise their own types
+        raise ValueError(f"log {p} is not a readable ROS 2 MCAP file: {exc}") from None
+    for schema, channel, _, msg in messages:
+        kind = schema.name if schema is not None else ""
+        topic = channel.topic
+        if kind == "nav_msgs/msg/Odometry" and odometry_topic in (None, topic):
+            topics.setdefault("odometry", set()).add(topic)
+            o = msg
+            t = o.header.stamp.sec + 1e-9 * o.header.stamp.nanosec
+            q, pos, tw = o.pose.pose.orientation, o.pose.pose.position, o.twist.twist
+            odometry.append([t, pos.x, pos.y, pos.z, q.x, q.y, q.z, q.w, tw.linear.x, tw.linear.y, tw.linear.z,
+                             tw.angular.x, tw.angular.y, tw.angular.z])  # fmt: skip
+        elif kind == "geometry_msgs/msg/WrenchStamped" and wrench_topic in (None, topic):
+            topics.setdefault("wrench", set()).add(topic)
+            w = msg
+            t = w.header.stamp.sec + 1e-9 * w.header.stamp.nanosec
+            fo, tq = w.wrench.force, w.wrench.torque
+            wrenches.append([t, fo.x, fo.y, fo.z, tq.x, tq.y, tq.z])
+    for what, msgs, named in (("odometry", "nav_msgs/msg/Odometry", odometry_topic),
+                              ("wrench", "geometry_msgs/msg/WrenchStamped", wrench_topic)):  # fmt: skip
+        found = topics.get(what, set())
+        if not found:
+            raise ValueError(f"log {p} has no {msgs} messages" + (f" on {named}" if named else ""))
+        if len(found) > 1:
+            raise ValueError(f"log {p} has {msgs} on several topics ({', '.join(sorted(found))}); name the one to use")
+    odo = np.array(sorted(odometry), dtype=float)
+    wr = np.array(sorted(wrenches), dtype=float)
+    if len(odo) < MIN_ROWS + 1:
+        raise ValueError(f"log {p} has {len(odo)} odometry messages; identification needs at least {MIN_ROWS + 1}")
+    first = np.searchsorted(wr[:, 0], odo[0, 0], side="right")
+    if first == 0:  # no wrench yet at the first odometry message: start at the first one that has one
+        odo = odo[odo[:, 0] >= wr[0, 0]]
+    idx = np.searchsorted(wr[:, 0], odo[:-1, 0], side="right") - 1
+    if len(odo) < MIN_ROWS + 1 or np.any(np.diff(odo[:, 0]) <= 0.0):
+        raise ValueError(f"log {p}: needs at least {MIN_ROWS + 1} odometry messages after the first wrench, with "
+                         "increasing stamps")  # fmt: skip
+    return Log(time=odo[:, 0], states=odo[:, 1:], wrenches=wr[idx, 1:])
 
 
 # -- the fit ---------------------------------------------------------------------------------------
