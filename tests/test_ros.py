@@ -415,6 +415,14 @@ def test_cli_refuses_bad_parameter_with_status_2(tmp_path):
         assert "Traceback" not in r.stderr
 
 
+def test_demo_with_a_missing_device_is_one_line():
+    """The controller node is made first: no node's start-up line comes before the error."""
+    r = subprocess.run([sys.executable, "-m", "warp_mppi.ros.cli", "demo", "--device", "cuda:99", "--duration", "1"],
+                       capture_output=True, text=True, timeout=WALL_LIMIT, check=False)  # fmt: skip
+    assert r.returncode == 2
+    assert len(r.stderr.splitlines()) == 1 and "cuda:99" in r.stderr, r.stderr
+
+
 # -- the simulator's thruster input ------------------------------------------------------------------
 
 

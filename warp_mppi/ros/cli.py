@@ -215,6 +215,7 @@ def _demo(args, rest: list[str]) -> int:
     from rclpy.node import Node
     from rclpy.parameter import Parameter
 
+    from ..devices import init_warp
     from . import messages as msgs
     from ._lib import get_scenario
     from .controller_node import ControllerNode
@@ -241,12 +242,13 @@ def _demo(args, rest: list[str]) -> int:
         for name in ("samples", "horizon"):
             if getattr(args, name) is not None:
                 ctl_over.append(Parameter(name, value=int(getattr(args, name))))
-        try:
-            nodes.append(SimNode(context=context, parameter_overrides=sim_over, strict_parameters=False))
+        init_warp()  # before any node touches Warp: its start-up notices stay quiet (see main)
+        try:  # the controller first: a bad controller parameter is then the only line printed
             nodes.append(ControllerNode(context=context, parameter_overrides=ctl_over, strict_parameters=False))
+            nodes.append(SimNode(context=context, parameter_overrides=sim_over, strict_parameters=False))
         except ParameterError as exc:
             return _fail("demo", exc)
-        sim, ctl = nodes
+        ctl, sim = nodes
         sender = Node("warp_mppi_goal_sender", context=context, parameter_overrides=[Parameter("use_sim_time", value=True)])
         nodes.append(sender)
         goal_pub = sender.create_publisher(PoseStamped, ctl.params.goal_topic, 10)
