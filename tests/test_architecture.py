@@ -26,7 +26,7 @@ GOAL = make_goal([10.0, 0.0, -50.0])
 
 # Each module may import only from modules of its own or an earlier layer (the package docstring).
 LAYERS = [
-    {"checks", "state", "vehicles", "files"},
+    {"checks", "state", "frames", "vehicles", "files"},
     {"kernels"},
     {"devices", "model"},
     {"obstacles", "reference"},
@@ -36,7 +36,7 @@ LAYERS = [
     {"experiments"},
     {"identify"},
     {"cli"},
-    {"ros"},
+    {"ros", "mavlink"},
 ]
 
 
@@ -76,7 +76,7 @@ def test_importing_the_project_leaves_warp_config_alone():
     modules = sorted(
         "warp_mppi." + ".".join(p.relative_to(PACKAGE).with_suffix("").parts).removesuffix(".__init__")
         for p in PACKAGE.rglob("*.py")
-        if "ros" not in p.relative_to(PACKAGE).parts
+        if not {"ros", "mavlink"} & set(p.relative_to(PACKAGE).parts)
     )
     code = (
         "import importlib, warp as wp\n"

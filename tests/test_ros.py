@@ -30,7 +30,7 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64, Float64MultiArray
 
-from warp_mppi.ros import frames
+from warp_mppi import frames
 from warp_mppi.ros import messages as msgs
 from warp_mppi import load
 from warp_mppi.control import MPPIConfig, MPPIController

@@ -3,6 +3,7 @@
 Layout (each module imports only from those above it in this list)::
 
     checks, state       input checks and physical ranges; the 13-vector state and attitude helpers (NumPy)
+    frames              ENU/FLU <-> NED/FRD conversions shared by the vehicle links (NumPy)
     files               atomic, exclusive output files, output claims, strict JSON, signal handling
     vehicles            Vehicle type, YAML loader and validation, built-in vehicle files
     kernels             all Warp code: dynamics, costs, rollout, reductions, plant
@@ -16,6 +17,7 @@ Layout (each module imports only from those above it in this list)::
                         harness, studies as Ray tasks (Ray imported only when asked for)
     identify            least-squares identification of damping, added mass and buoyancy from logs (NumPy)
     cli                 the ``warp-mppi`` command
+    ros, mavlink        vehicle links: ROS 2 nodes (rclpy), the ArduSub bridge (pymavlink); optional extras
 """
 
 from .vehicles import Vehicle, load, rexrov2

@@ -14,7 +14,7 @@ from geometry_msgs.msg import PoseStamped, WrenchStamped
 from nav_msgs.msg import Odometry, Path
 from visualization_msgs.msg import Marker, MarkerArray
 
-from . import frames
+from .. import frames
 from ._lib import MAX_POSITION, Cylinder, Sphere, state_range_error
 
 MAX_MARKERS = 4096  # markers in one MarkerArray the controller reads at all

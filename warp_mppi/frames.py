@@ -6,7 +6,8 @@
   ``B = diag(1, -1, -1)``, for linear and angular velocities, forces and moments alike;
 * attitude (body -> world): ``R_enu_flu = W R_ned_frd B``.
 
-Quaternions are xyzw, as in geometry_msgs and the library's state.
+Quaternions are xyzw, as in geometry_msgs and the library's state. The ROS 2 node and the MAVLink
+bridge both convert through this module (ArduSub's MAVLink frames are NED/FRD).
 """
 
 from __future__ import annotations
@@ -58,3 +59,17 @@ def twist_world_to_body(q, v_world, w_world) -> np.ndarray:
     """Body twist (6,) from world-frame linear and angular velocities and the body->world attitude q."""
     rt = quat_to_matrix(q).T
     return np.concatenate([rt @ np.asarray(v_world, float), rt @ np.asarray(w_world, float)])
+
+
+def quat_from_euler(roll, pitch, yaw) -> np.ndarray:
+    """xyzw quaternion (w >= 0) of Z-Y-X (yaw, then pitch, then roll) Euler angles in rad, body->world.
+
+    MAVLink's ``ATTITUDE`` angles are of this kind with the world NED and the body FRD.
+    """
+    q = Rotation.from_euler("ZYX", [yaw, pitch, roll]).as_quat()
+    return -q if q[3] < 0 else q
+
+
+def yaw_ned_to_enu(yaw_ned: float) -> float:
+    """Heading about down from north (NED) -> yaw about up from east (ENU), either way, wrapped to [-pi, pi)."""
+    return float((np.pi / 2 - yaw_ned + np.pi) % (2 * np.pi) - np.pi)
