@@ -107,7 +107,7 @@ def _ned_obstacles(file: str) -> tuple:
 
 def build(args):
     """(Bridge, config) from parsed arguments; ValueError (one line) for any bad one."""
-    from .. import load
+    from ..vehicles import load
     from ..control import MPPIConfig
     from . import ardusub
     from .bridge import Bridge, BridgeConfig
