@@ -8,7 +8,8 @@ only from the ground station's system id (SYSID_MYGCS, 255) and addressed to sys
 moves the motors only while armed in MANUAL; with ``passthrough`` the motor outputs follow RC channels
 1..8 (SERVOn_FUNCTION = RCINn) armed or not; COMMAND_LONG ARM_DISARM arms and disarms; without pilot
 input for FS_PILOT_TIMEOUT (3 s) the inputs go neutral. It sends HEARTBEAT (1 Hz, type SUBMARINE,
-custom mode MANUAL = 19), ATTITUDE and LOCAL_POSITION_NED at 20 Hz, in real time.
+custom mode MANUAL = 19) and, at 20 Hz, the streams asked for (ATTITUDE, LOCAL_POSITION_NED,
+VFR_HUD, ODOMETRY), in real time.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ FS_PILOT_TIMEOUT = 3.0
 
 class Emulator(threading.Thread):
     def __init__(self, port: int, *, start_ned=(0.0, 0.0, 1.0), yaw_ned=0.0, armed=True, mode=19,
-                 passthrough=False, gcs_sysid=255, cal=None, send_odometry=False):  # fmt: skip
+                 passthrough=False, gcs_sysid=255, cal=None, streams=("ATTITUDE", "LOCAL_POSITION_NED", "VFR_HUD")):  # fmt: skip
         super().__init__(daemon=True)
         self.conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
         self.vehicle = load("bluerov2-heavy")
@@ -41,7 +42,7 @@ class Emulator(threading.Thread):
         self.sim.reset(np.concatenate([frames.flip_world(start_ned), q, np.zeros(6)]))
         self.cal = cal or ardusub.Calibration()
         self.armed, self.mode, self.passthrough, self.gcs = armed, mode, passthrough, gcs_sysid
-        self.send_odometry = send_odometry
+        self.streams = set(streams)  # of ATTITUDE, LOCAL_POSITION_NED, VFR_HUD, ODOMETRY
         self.sending_state = True
         self.stop_event = threading.Event()
         self.lock = threading.Lock()
@@ -125,9 +126,13 @@ class Emulator(threading.Thread):
         roll, pitch, yaw = _euler_zyx(r)
         v_ned = r @ nu[:3]
         m = self.conn.mav
-        m.attitude_send(t_ms, roll, pitch, yaw, *nu[3:])
-        m.local_position_ned_send(t_ms, *p_ned, *v_ned)
-        if self.send_odometry:
+        if "ATTITUDE" in self.streams:
+            m.attitude_send(t_ms, roll, pitch, yaw, *nu[3:])
+        if "LOCAL_POSITION_NED" in self.streams:
+            m.local_position_ned_send(t_ms, *p_ned, *v_ned)
+        if "VFR_HUD" in self.streams:  # ArduSub: alt = -depth (m), climb = up speed (m/s)
+            m.vfr_hud_send(0.0, 0.0, int(np.degrees(yaw)) % 360, 0, -p_ned[2], -v_ned[2])
+        if "ODOMETRY" in self.streams:
             m.odometry_send(t_ms * 1000, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD, *p_ned,
                             [q_ned[3], *q_ned[:3]], *nu, [float("nan")] * 21, [float("nan")] * 21)  # fmt: skip
 

@@ -16,7 +16,7 @@ pytest.importorskip("pymavlink")
 
 from ardusub_emulator import Emulator  # noqa: E402
 
-from warp_mppi import load  # noqa: E402
+from warp_mppi import frames, load  # noqa: E402
 from warp_mppi.control import MPPIConfig  # noqa: E402
 from warp_mppi.mavlink import ardusub  # noqa: E402
 from warp_mppi.mavlink.bridge import Bridge, BridgeConfig, controller_limits, mavutil  # noqa: E402
@@ -35,9 +35,9 @@ def _port() -> int:
     return port
 
 
-def _bridge(port, mppi=MPPI, **kw) -> Bridge:
+def _bridge(port, mppi=MPPI, goal_ned=GOAL_NED, **kw) -> Bridge:
     cfg = BridgeConfig(connect=f"udpin:127.0.0.1:{port}", connect_timeout=5.0, **kw)
-    return Bridge(cfg, HEAVY, load("bluerov2-heavy", variant="controller"), goal_ned=GOAL_NED, mppi=mppi)
+    return Bridge(cfg, HEAVY, load("bluerov2-heavy", variant="controller"), goal_ned=goal_ned, mppi=mppi)
 
 
 def _fly_to_goal(em: Emulator, timeout: float = 35.0) -> float:
@@ -179,7 +179,7 @@ def test_manual_mode_flies_to_the_goal_and_goes_neutral_on_stale_state():
 
 def test_thrusters_mode_flies_to_the_goal_at_20_hz_without_arming():
     port = _port()
-    em = Emulator(port, armed=False, passthrough=True)
+    em = Emulator(port, armed=False, passthrough=True, streams=("ODOMETRY",))  # the state from ODOMETRY alone
     em.start()
     bridge = _bridge(port, MPPI.replace(horizon=40, noise_std=0.1), mode="thrusters", passthrough=True, rate=20.0)  # 2 s ahead
     stop = threading.Event()
@@ -202,6 +202,52 @@ def test_thrusters_mode_flies_to_the_goal_at_20_hz_without_arming():
         assert all(f[f"chan{i}_raw"] in (0, 65535) for i in range(9, 19))
     assert [overrides[-1][1][f"chan{i}_raw"] for i in range(1, 9)] == [1500] * 8
     assert not em.armed
+
+
+def test_depth_only_holds_depth_and_heading_and_leaves_x_y_alone():
+    port = _port()
+    em = Emulator(port, streams=("ATTITUDE", "VFR_HUD"))  # no horizontal position source
+    em.start()
+    bridge = _bridge(port, goal_ned=(5.0, 5.0, 1.5, 30.0), depth_only=True)  # N, E ignored
+    stop = threading.Event()
+    try:
+        bridge.connect()
+        run = threading.Thread(target=bridge.run, args=(stop,))
+        run.start()
+        t0, ok = time.monotonic(), False
+        while time.monotonic() - t0 < 25 and not ok:
+            time.sleep(0.2)
+            x = em.state_enu
+            yaw_ned = np.degrees(frames.yaw_ned_to_enu(2 * np.arctan2(x[5], x[6])))
+            ok = abs(x[2] + 1.5) < 0.1 and abs(yaw_ned - 30.0) < 5.0 and np.linalg.norm(x[7:10]) < 0.05
+        took = time.monotonic() - t0
+    finally:
+        stop.set()
+        run.join(10)
+        bridge.close()
+        em.stop()
+    assert ok, f"depth {-x[2]:.3f} m, heading {yaw_ned:.1f} deg after 25 s"
+    sent = _commands(em, "MANUAL_CONTROL")
+    assert sent and all(f["x"] == 0 and f["y"] == 0 for _, f in sent)
+    assert np.linalg.norm(em.state_enu[:2]) < 0.5  # not flown towards N, E = 5, 5
+    print(f"depth-only: 0.5 m down and 30 deg round within 0.1 m / 5 deg after {took:.1f} s")
+
+
+def test_path_and_obstacles_files_are_read_in_ned(tmp_path):
+    from warp_mppi.mavlink import cli
+
+    (tmp_path / "p.yaml").write_text("path: {points: [[0, 0, 1], [4, 0, 1], [4, 3, 2]], speed: 0.3, heading: 90}\n")
+    p = cli._ned_path(str(tmp_path / "p.yaml"))
+    np.testing.assert_allclose(p.points, [[0, 0, -1], [0, 4, -1], [3, 4, -2]])
+    assert p.heading == pytest.approx(0.0) and p.speed == 0.3  # east in NED is yaw 0 in ENU
+    (tmp_path / "o.json").write_text('[{"type": "sphere", "center": [3, 1, 2], "radius": 0.5},'
+                                     ' {"type": "cylinder", "p1": [0, 0, 0], "p2": [0, 0, 5], "radius": 0.2}]')
+    s, c = cli._ned_obstacles(str(tmp_path / "o.json"))
+    np.testing.assert_allclose(s.center, [1, 3, -2])
+    np.testing.assert_allclose(c.p2, [0, 0, -5])
+    (tmp_path / "bad.json").write_text('[{"type": "sphere", "center": [3, 1], "radius": 0.5}]')
+    with pytest.raises(ValueError, match=r"obstacles\[0\]"):
+        cli._ned_obstacles(str(tmp_path / "bad.json"))
 
 
 def test_bridge_refuses_bad_settings():
