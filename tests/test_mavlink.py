@@ -8,6 +8,7 @@ import subprocess
 import sys
 import threading
 import time
+from importlib.resources import files
 
 import numpy as np
 import pytest
@@ -248,6 +249,24 @@ def test_path_and_obstacles_files_are_read_in_ned(tmp_path):
     (tmp_path / "bad.json").write_text('[{"type": "sphere", "center": [3, 1], "radius": 0.5}]')
     with pytest.raises(ValueError, match=r"obstacles\[0\]"):
         cli._ned_obstacles(str(tmp_path / "bad.json"))
+
+
+def test_calibration_comes_from_the_vehicle_file(tmp_path):
+    cal = ardusub.Calibration.from_vehicle(HEAVY)
+    assert (cal.gain, cal.throttle_gain, cal.yaw_scale) == (0.5, 1.0, 1.0)
+    np.testing.assert_array_equal(cal.motor_factors, ardusub.VECTORED_6DOF)
+    assert cal.curve.coeffs == ardusub.T200_PWM_COEFFS and cal.curve.thrust_range == ardusub.T200_FIT_RANGE
+    assert ardusub.Calibration.from_vehicle(HEAVY, gain=0.8).gain == 0.8  # --pilot-gain overrides the file
+    text = (files("warp_mppi.vehicles") / "data" / "bluerov2_heavy.yaml").read_text()
+    for bad, key in (("pilot_gain: 0.5", "pilot_gain: 3"), ("motor_direction: [1, 1, 1, 1, 1, 1, 1, 1]",
+                     "motor_direction: [1, 1, 1, 1, 1, 1, 1, 0]"), ("frame: vectored_6dof", "frame: vectored")):
+        f = tmp_path / "v.yaml"
+        f.write_text(text.replace(bad, key))
+        with pytest.raises(ValueError, match=f"ardusub.{key.split(':')[0]}"):
+            load(str(f))
+    f.write_text(text.replace("thrust_to_pwm: [1498.0, 12.01, -0.04731, -0.002098, 2.251e-5]", "thrust_to_pwm: [1500, -1]"))
+    with pytest.raises(ValueError, match="must rise"):
+        ardusub.Calibration.from_vehicle(load(str(f)))
 
 
 def test_bridge_refuses_bad_settings():

@@ -54,6 +54,52 @@ T200_PWM_COEFFS = (1498.0, 12.01, -0.04731, -0.002098, 2.251e-5)  # c0 + c1 F + 
 T200_FIT_RANGE = (-39.95, 60.0)
 
 
+class ThrustCurve:
+    """Thrust (N) <-> PWM (us) of a polynomial fit PWM = c0 + c1 F + ..., rising over ``thrust_range``."""
+
+    def __init__(self, coeffs=T200_PWM_COEFFS, thrust_range=T200_FIT_RANGE):
+        self.coeffs = tuple(float(c) for c in coeffs)
+        self.thrust_range = (float(thrust_range[0]), float(thrust_range[1]))
+        lo, hi = self.thrust_range
+        if len(self.coeffs) < 2 or not np.isfinite(self.coeffs).all() or not lo < 0.0 < hi:
+            raise ValueError(f"thrust curve: need >= 2 finite coefficients and a range around 0 N, got "
+                             f"{list(coeffs)}, {list(thrust_range)}")  # fmt: skip
+        self._grid = np.linspace(lo, hi, 20001)
+        self._grid_pwm = self.to_pwm(self._grid)
+        if not np.all(np.diff(self._grid_pwm) > 0):
+            raise ValueError(f"thrust curve {list(self.coeffs)} must rise over its range {list(self.thrust_range)} N")
+        self._slope = np.gradient(self._grid, self._grid_pwm)
+
+    def to_pwm(self, thrust) -> np.ndarray:
+        """PWM (us, float) of a thrust (N), the thrust clipped to the curve's range first."""
+        f = np.clip(np.asarray(thrust, dtype=float), *self.thrust_range)
+        return np.polynomial.polynomial.polyval(f, self.coeffs)
+
+    def to_thrust(self, pwm) -> np.ndarray:
+        """Thrust (N) of a PWM (us): the fit inverted, flat beyond its range."""
+        return np.interp(np.asarray(pwm, dtype=float), self._grid_pwm, self._grid)
+
+    def slope(self, pwm) -> np.ndarray:
+        """d thrust / d PWM (N/us) at a PWM."""
+        return np.interp(np.asarray(pwm, dtype=float), self._grid_pwm, self._slope)
+
+
+T200 = ThrustCurve()
+
+
+def thrust_to_pwm(thrust) -> np.ndarray:
+    """PWM (us, float) of a T200 thrust (N), the thrust clipped to the fit's range [-39.95, 60] N first."""
+    return T200.to_pwm(thrust)
+
+
+def pwm_to_thrust(pwm) -> np.ndarray:
+    """T200 thrust (N) of a PWM (us): the fit inverted (monotonic over its range), flat beyond it."""
+    return T200.to_thrust(pwm)
+
+
+FRAMES = {"vectored_6dof": VECTORED_6DOF}
+
+
 @dataclasses.dataclass(frozen=True)
 class Calibration:
     """What ArduSub does with a MANUAL_CONTROL message, as parameters (defaults: ArduSub's).
@@ -64,6 +110,7 @@ class Calibration:
         yaw_scale: ``ACRO_YAW_P / 4.5`` (1 by default).
         motor_factors: (n, 6) roll, pitch, yaw, throttle, forward, lateral factor per motor.
         motor_direction: (n,) ``MOT_n_DIRECTION`` (+1 or -1).
+        curve: the thrusters' :class:`ThrustCurve` (the T200 fit by default).
     """
 
     gain: float = 0.5
@@ -71,11 +118,12 @@ class Calibration:
     yaw_scale: float = 1.0
     motor_factors: np.ndarray = dataclasses.field(default_factory=lambda: VECTORED_6DOF.copy())
     motor_direction: np.ndarray = dataclasses.field(default_factory=lambda: np.ones(8))
+    curve: ThrustCurve = T200
 
     def __post_init__(self):
         for name, low, high in (("gain", 0.1, 1.0), ("throttle_gain", 0.01, 10.0), ("yaw_scale", 0.01, 10.0)):
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and np.isfinite(v) and low <= v <= high):
+            if isinstance(v, bool) or not (isinstance(v, (int, float)) and np.isfinite(v) and low <= v <= high):
                 raise ValueError(f"{name} must lie in [{low:g}, {high:g}], got {v!r}")
         f = np.asarray(self.motor_factors, dtype=float)
         if f.ndim != 2 or f.shape[1] != 6 or not np.isfinite(f).all():
@@ -83,32 +131,26 @@ class Calibration:
         d = np.asarray(self.motor_direction, dtype=float)
         if d.shape != (f.shape[0],) or not np.all(np.abs(d) == 1.0):
             raise ValueError(f"motor_direction must hold {f.shape[0]} values of +1 or -1")
+        if not isinstance(self.curve, ThrustCurve):
+            raise TypeError(f"curve must be a ThrustCurve, got {type(self.curve).__name__}")
         object.__setattr__(self, "motor_factors", f)
         object.__setattr__(self, "motor_direction", d)
 
-
-# -- the T200 curve ------------------------------------------------------------------------------------
-
-def thrust_to_pwm(thrust) -> np.ndarray:
-    """PWM (us, float) of a T200 thrust (N), the thrust clipped to the fit's range [-39.95, 60] N first."""
-    f = np.clip(np.asarray(thrust, dtype=float), *T200_FIT_RANGE)
-    c0, c1, c2, c3, c4 = T200_PWM_COEFFS
-    return c0 + f * (c1 + f * (c2 + f * (c3 + f * c4)))
-
-
-_GRID = np.linspace(*T200_FIT_RANGE, 20001)
-_GRID_PWM = thrust_to_pwm(_GRID)
-assert np.all(np.diff(_GRID_PWM) > 0), "the T200 fit must rise over its range"
-
-
-def pwm_to_thrust(pwm) -> np.ndarray:
-    """T200 thrust (N) of a PWM (us): the fit inverted (monotonic over its range), flat beyond it."""
-    return np.interp(np.asarray(pwm, dtype=float), _GRID_PWM, _GRID)
-
-
-def _dthrust_dpwm(pwm) -> np.ndarray:
-    slope = np.gradient(_GRID, _GRID_PWM)
-    return np.interp(np.asarray(pwm, dtype=float), _GRID_PWM, slope)
+    @classmethod
+    def from_vehicle(cls, vehicle, **overrides) -> Calibration:
+        """The vehicle file's ``ardusub`` section (ArduSub's defaults where it is silent), with the
+        ``overrides`` (gain, throttle_gain, yaw_scale) that are not None on top."""
+        a = dict(vehicle.ardusub or {})
+        kw = {"motor_factors": FRAMES[a.get("frame", "vectored_6dof")].copy()}
+        for key, field in (("pilot_gain", "gain"), ("throttle_gain", "throttle_gain"), ("yaw_scale", "yaw_scale")):
+            if key in a:
+                kw[field] = a[key]
+        if "motor_direction" in a:
+            kw["motor_direction"] = np.asarray(a["motor_direction"], float)
+        if "thrust_to_pwm" in a or "thrust_range" in a:
+            kw["curve"] = ThrustCurve(a.get("thrust_to_pwm", T200_PWM_COEFFS), a.get("thrust_range", T200_FIT_RANGE))
+        kw.update({k: v for k, v in overrides.items() if v is not None})
+        return cls(**kw)
 
 
 # -- ArduSub's forward path (what the emulator runs) ---------------------------------------------------
@@ -189,7 +231,7 @@ class ManualMapper:
         self._v = f[:, 3]  # throttle -> motor outputs
 
     def thrust(self, outputs) -> np.ndarray:
-        t = pwm_to_thrust(1500 + 400 * np.asarray(outputs, float))
+        t = self.cal.curve.to_thrust(1500 + 400 * np.asarray(outputs, float))
         return np.clip(t, self.min_thrust, self.max_thrust)
 
     def wrench_of_inputs(self, forward, lateral, yaw, throttle) -> np.ndarray:
@@ -228,9 +270,9 @@ class ManualMapper:
         return float(u[0]), float(u[1]), float(u[2]), float(t)
 
     def _dthrust(self, pwm):
-        t = pwm_to_thrust(pwm)
+        t = self.cal.curve.to_thrust(pwm)
         inside = (t > self.min_thrust) & (t < self.max_thrust)
-        return np.where(inside, _dthrust_dpwm(pwm), 1e-6)
+        return np.where(inside, self.cal.curve.slope(pwm), 1e-6)
 
     def manual_control(self, wrench_flu, *, horizontal: bool = True) -> tuple[int, int, int, int]:
         """(x, y, z, r) of MANUAL_CONTROL for a body FLU wrench; ``horizontal=False`` keeps x = y = 0."""
@@ -243,9 +285,9 @@ class ManualMapper:
         return x, y, z, r
 
 
-def thruster_pwm(thrusts, min_thrust=None, max_thrust=None) -> np.ndarray:
-    """Per-thruster PWM (integer us, 1100..1900) of thrusts (N) through the T200 curve."""
+def thruster_pwm(thrusts, min_thrust=None, max_thrust=None, curve: ThrustCurve | None = None) -> np.ndarray:
+    """Per-thruster PWM (integer us, 1100..1900) of thrusts (N) through the thrust curve (T200 by default)."""
     t = np.asarray(thrusts, dtype=float)
     if min_thrust is not None or max_thrust is not None:
         t = np.clip(t, min_thrust, max_thrust)
-    return np.clip(np.rint(thrust_to_pwm(t)), PWM_MIN, PWM_MAX).astype(int)
+    return np.clip(np.rint((curve or T200).to_pwm(t)), PWM_MIN, PWM_MAX).astype(int)

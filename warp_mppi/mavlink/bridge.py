@@ -62,7 +62,7 @@ class BridgeConfig:
     stale_after: float = 0.5
     connect_timeout: float = 10.0
     depth_only: bool = False
-    calibration: ardusub.Calibration = dataclasses.field(default_factory=ardusub.Calibration)
+    calibration: ardusub.Calibration | None = None  # None: the vehicle file's (Calibration.from_vehicle)
 
     def __post_init__(self):
         self.rate = checks.number("rate (Hz)", self.rate, low=0.5, high=100.0)
@@ -114,7 +114,8 @@ class Bridge:
             raise ValueError(f"vehicle {vehicle.name} has no thrusters")
         self.vehicle = vehicle
         thr = vehicle.thrusters
-        self.mapper = ardusub.ManualMapper(thr.allocation_matrix, cfg.calibration, thr.min_thrust, thr.max_thrust) \
+        self.calibration = cal = cfg.calibration or ardusub.Calibration.from_vehicle(vehicle)
+        self.mapper = ardusub.ManualMapper(thr.allocation_matrix, cal, thr.min_thrust, thr.max_thrust) \
             if cfg.mode == "manual" else None  # fmt: skip
         if cfg.mode == "thrusters" and thr.count > len(cfg.channels):
             raise ValueError(f"channels: {len(cfg.channels)} given for {thr.count} thrusters")
@@ -375,7 +376,8 @@ class Bridge:
                 self._send_manual(*self.mapper.manual_control(u, horizontal=not self.cfg.depth_only))
             else:
                 thr = self.vehicle.thrusters
-                self._send_pwm(ardusub.thruster_pwm(thr.allocate(u, "clip"), thr.min_thrust, thr.max_thrust))
+                self._send_pwm(ardusub.thruster_pwm(thr.allocate(u, "clip"), thr.min_thrust, thr.max_thrust,
+                                                    self.calibration.curve))  # fmt: skip
             self.stats["commands"] += 1
             self.stats["latency_s"].append(time.perf_counter() - t0)
 

@@ -49,8 +49,10 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--arm", action="store_true", help="arm the vehicle (otherwise the bridge never arms)")
     ap.add_argument("--sysid", type=int, default=255, help="our system id; must match ArduSub's SYSID_MYGCS (255)")
     ap.add_argument("--target-system", type=int, default=1, help="the vehicle's system id (SYSID_THISMAV, 1)")
-    ap.add_argument("--pilot-gain", type=float, default=0.5, help="ArduSub's JS_GAIN_DEFAULT (pilot gain, 0.5)")
-    ap.add_argument("--throttle-gain", type=float, default=1.0, help="ArduSub's JS_THR_GAIN (1.0)")
+    ap.add_argument("--pilot-gain", type=float,
+                    help="ArduSub's JS_GAIN_DEFAULT (default: the vehicle file's ardusub.pilot_gain, else 0.5)")
+    ap.add_argument("--throttle-gain", type=float,
+                    help="ArduSub's JS_THR_GAIN (default: the vehicle file's ardusub.throttle_gain, else 1.0)")
     ap.add_argument("--stale-after", type=float, default=0.5, help="state older than this (s) sends neutral")
     ap.add_argument("--connect-timeout", type=float, default=10.0, help="seconds to wait for the vehicle's HEARTBEAT")
     ap.add_argument("--duration", type=float, help="stop after this many seconds (default: until Ctrl-C)")
@@ -112,7 +114,9 @@ def build(args):
     from . import ardusub
     from .bridge import Bridge, BridgeConfig
 
-    cal = ardusub.Calibration(gain=args.pilot_gain, throttle_gain=args.throttle_gain)
+    vehicle = load(args.vehicle)
+    model = load(args.vehicle, variant="controller")
+    cal = ardusub.Calibration.from_vehicle(vehicle, gain=args.pilot_gain, throttle_gain=args.throttle_gain)
     cfg = BridgeConfig(connect=args.connect, rate=args.rate, mode=args.mode, passthrough=args.passthrough,
                        channels=tuple(args.channels), arm=args.arm, source_system=args.sysid,
                        target_system=args.target_system, stale_after=args.stale_after,
@@ -121,8 +125,6 @@ def build(args):
         raise ValueError("--depth-only holds a depth and heading: give --goal-ned (N and E are ignored), not --path-ned")
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise ValueError(f"--duration must be > 0 s, got {args.duration}")
-    vehicle = load(args.vehicle)
-    model = load(args.vehicle, variant="controller")
     changes = {k: v for k, v in (("samples", args.samples), ("horizon", args.horizon)) if v is not None}
     mppi = MPPIConfig.preset(args.preset, device=args.device, seed=args.seed, **changes)
     path = _ned_path(args.path_ned) if args.path_ned else None

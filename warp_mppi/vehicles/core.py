@@ -205,6 +205,8 @@ class Vehicle:
         source: the vehicle file, or ``"builtin:<name>"``.
         noise_std: (6,) MPPI action-noise std the file recommends for this vehicle (normalised units:
             fraction of the action limits), or None for MPPI's default.
+        ardusub: the file's ``ardusub`` calibration (frame, pilot_gain, throttle_gain, yaw_scale,
+            motor_direction, thrust_to_pwm, thrust_range; docs/ardusub.md), or None.
     """
 
     name: str
@@ -228,6 +230,7 @@ class Vehicle:
     gravity: float = GRAVITY
     source: str = ""
     noise_std: np.ndarray | None = None
+    ardusub: Mapping | None = None
 
     def __post_init__(self):
         for name in ("mass", "volume", "density", "gravity"):
@@ -252,6 +255,8 @@ class Vehicle:
             raise ValueError(f"unactuated_axes must be among {', '.join(AXES)}; got {bad}")
         _set(self, "unactuated_axes", axes)
         _set(self, "buoyancy_variants", {k: dict(v) for k, v in dict(self.buoyancy_variants).items()})
+        if self.ardusub is not None:
+            _set(self, "ardusub", dict(self.ardusub))
         if self.noise_std is not None:
             _set(self, "noise_std", _frozen(np.broadcast_to(np.asarray(self.noise_std, float), (6,)), (6,), "noise_std"))
 

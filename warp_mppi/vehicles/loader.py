@@ -66,12 +66,15 @@ _TOP_OPTIONAL = (
     "default_buoyancy",
     "controller_model",
     "mppi",
+    "ardusub",
     "description",
 )
 _THRUSTER_KEYS = ("position", "direction", "max_thrust", "min_thrust", "time_constant")
 _VARIANT_KEYS = ("neutral", "payload_kg", "extra_buoyancy_n")
 _CONTROLLER_KEYS = ("diagonal", "neutral")
 _MPPI_KEYS = ("noise_std",)
+_ARDUSUB_KEYS = ("frame", "pilot_gain", "throttle_gain", "yaw_scale", "motor_direction", "thrust_to_pwm", "thrust_range")
+ARDUSUB_FRAMES = {"vectored_6dof": 8}  # AP_Motors6DOF frame -> its motor count (warp_mppi.mavlink.ardusub)
 
 
 class VehicleFileError(ValueError):
@@ -120,6 +123,7 @@ class _Spec:
     diagonal: bool
     neutral: bool
     noise_std: np.ndarray | None
+    ardusub: dict | None
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -377,12 +381,47 @@ def _parse(data: dict, ctx: str) -> _Spec:
                  else _vector(ctx, "mppi.noise_std", raw, 6))  # fmt: skip
         if np.any(noise <= 0.0) or np.any(noise > 2.0):
             raise VehicleFileError(ctx, "mppi.noise_std", f"must lie in (0, 2] (fraction of the action limits), got {noise.tolist()}")
+    ardusub = _parse_ardusub(ctx, data["ardusub"], thrusters) if "ardusub" in data else None
     return _Spec(
         name=name, mass=mass, inertia=inertia, r_g=r_g, r_b=r_b, volume=volume, added_mass=added,
         damping_linear=d_lin, damping_quadratic=d_quad, thrusters=thrusters, spheres=spheres, hull=hull,
         density=density, gravity=gravity, action_limits=action_limits, unactuated=unactuated,
         variants=variants, default_buoyancy=default, diagonal=diagonal, neutral=neutral, noise_std=noise,
+        ardusub=ardusub,
     )  # fmt: skip
+
+
+def _parse_ardusub(ctx: str, value, thrusters: Thrusters) -> dict:
+    """The ``ardusub`` section: what ArduSub does with a MANUAL_CONTROL (docs/ardusub.md)."""
+    a = _mapping(ctx, "ardusub", value, (), _ARDUSUB_KEYS)
+    out = {}
+    frame = _string(ctx, "ardusub.frame", a.get("frame", "vectored_6dof"))
+    if frame not in ARDUSUB_FRAMES:
+        raise VehicleFileError(ctx, "ardusub.frame", f"unknown frame {frame!r}; allowed: {', '.join(ARDUSUB_FRAMES)}")
+    if thrusters.count != ARDUSUB_FRAMES[frame]:
+        raise VehicleFileError(ctx, "ardusub.frame", f"{frame} has {ARDUSUB_FRAMES[frame]} motors; the file has "
+                               f"{thrusters.count} thrusters")  # fmt: skip
+    out["frame"] = frame
+    for key, low, high in (("pilot_gain", 0.1, 1.0), ("throttle_gain", 0.01, 10.0), ("yaw_scale", 0.01, 10.0)):
+        if key in a:
+            out[key] = _number(ctx, f"ardusub.{key}", a[key], low=low, high=high)
+    if "motor_direction" in a:
+        d = _vector(ctx, "ardusub.motor_direction", a["motor_direction"], thrusters.count)
+        if not np.all(np.abs(d) == 1.0):
+            raise VehicleFileError(ctx, "ardusub.motor_direction", f"each must be 1 or -1, got {d.tolist()}")
+        out["motor_direction"] = tuple(d.tolist())
+    if "thrust_to_pwm" in a:
+        raw = a["thrust_to_pwm"]
+        if not isinstance(raw, list) or not 2 <= len(raw) <= 8:
+            raise VehicleFileError(ctx, "ardusub.thrust_to_pwm", "must be a list of 2 to 8 polynomial coefficients "
+                                   "(c0 + c1 F + ...: thrust in N -> PWM in us)")  # fmt: skip
+        out["thrust_to_pwm"] = tuple(_vector(ctx, "ardusub.thrust_to_pwm", raw, len(raw)).tolist())
+    if "thrust_range" in a:
+        lo, hi = _vector(ctx, "ardusub.thrust_range", a["thrust_range"], 2)
+        if not -MAX_THRUST <= lo < 0.0 < hi <= MAX_THRUST:
+            raise VehicleFileError(ctx, "ardusub.thrust_range", f"must be [low < 0, high > 0] (N), got {[lo, hi]}")
+        out["thrust_range"] = (float(lo), float(hi))
+    return out
 
 
 def _skew(a: np.ndarray) -> np.ndarray:
@@ -668,6 +707,7 @@ def load(source, *, variant: str = "plant", buoyancy: str | None = None, payload
         hull=spec.hull, unactuated_axes=spec.unactuated,
         buoyancy_variants={k: dataclasses.asdict(v) for k, v in spec.variants.items()},
         density=spec.density, gravity=spec.gravity, source=label, noise_std=spec.noise_std,
+        ardusub=spec.ardusub,
     )  # fmt: skip
 
 

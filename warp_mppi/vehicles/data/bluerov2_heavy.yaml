@@ -77,3 +77,18 @@ controller_model: {diagonal: true, neutral: true}
 # 0.25 shakes it six times harder; 0.1 keeps the closed-loop jitter and steady error small
 # (docs/results.md, BlueROV2 Heavy).
 mppi: {noise_std: 0.1}
+
+# What ArduSub does with a MANUAL_CONTROL message (warp-mppi-mavlink; docs/ardusub.md gives the ArduSub
+# source line of each number): FRAME_CONFIG 2 (AP_Motors6DOF SUB_FRAME_VECTORED_6DOF factors, motors
+# numbered as the thrusters above), JS_GAIN_DEFAULT 0.5 and JS_THR_GAIN 1.0 (ArduSub/Parameters.cpp
+# defaults; set them to the vehicle's), ACRO_YAW_P / 4.5 = 1, MOT_1..8_DIRECTION 1, and the T200 thrust
+# (N) -> PWM (us) fit of Robotic-Decision-Making-Lab/auv_controllers, used from where it turns back
+# (-39.95 N) to 60 N.
+ardusub:
+  frame: vectored_6dof
+  pilot_gain: 0.5
+  throttle_gain: 1.0
+  yaw_scale: 1.0
+  motor_direction: [1, 1, 1, 1, 1, 1, 1, 1]
+  thrust_to_pwm: [1498.0, 12.01, -0.04731, -0.002098, 2.251e-5]
+  thrust_range: [-39.95, 60.0]
