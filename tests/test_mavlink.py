@@ -3,6 +3,7 @@ ArduSub's command path in NumPy, flights to a goal 2 m away in both modes, neutr
 malformed and foreign messages, the command line."""
 
 import signal
+import logging
 import socket
 import subprocess
 import sys
@@ -118,7 +119,8 @@ def test_wrench_to_manual_control_inverts_the_emulated_path():
 # -- flights against the emulator ------------------------------------------------------------------------
 
 
-def test_manual_mode_flies_to_the_goal_and_goes_neutral_on_stale_state():
+def test_manual_mode_flies_to_the_goal_and_goes_neutral_on_stale_state(caplog):
+    caplog.set_level(logging.INFO, logger="warp_mppi.mavlink")
     port = _port()
     em = Emulator(port, armed=False, mode=0)  # disarmed, in STABILIZE
     em.start()
@@ -144,6 +146,7 @@ def test_manual_mode_flies_to_the_goal_and_goes_neutral_on_stale_state():
             conn.write(b"\xfd\x09\x00\x00\x00\x01\x01\x1e\x00\x00" + bytes(20))  # bad checksum
 
         em.inject(garbage)
+        em.inject(lambda conn: conn.mav.statustext_send(mavutil.mavlink.MAV_SEVERITY_WARNING, b"Leak Detected"))
         took = _fly_to_goal(em)
         assert em.armed and bridge.stats["foreign"] >= 3 and bridge.stats["bad"] + bridge.stats["foreign"] >= 4
         # the state stops: neutral after stale_after (0.5 s), then commands again when it resumes
@@ -176,6 +179,9 @@ def test_manual_mode_flies_to_the_goal_and_goes_neutral_on_stale_state():
     gaps = np.diff(beats)
     assert len(beats) >= 5 and np.all(gaps > 0.8) and np.all(gaps < 1.3)  # 1 Hz as a ground station
     assert em.refused == 0
+    log = caplog.text
+    assert "Leak Detected" in log and "vehicle mode STABILIZE -> MANUAL" in log and "vehicle armed" in log
+    assert log.count("vehicle in STABILIZE mode, not MANUAL") == 1  # said once, not every period
 
 
 def test_thrusters_mode_flies_to_the_goal_at_20_hz_without_arming():
@@ -278,6 +284,27 @@ def test_bridge_refuses_bad_settings():
         BridgeConfig(connect="udpin:127.0.0.1:1", channels=(1, 1, 2))
     with pytest.raises(ValueError, match="gain"):
         ardusub.Calibration(gain=2.0)
+
+
+def test_pymavlink_is_imported_only_in_the_mavlink_package():
+    import ast
+    import pathlib
+
+    import warp_mppi
+
+    root = pathlib.Path(warp_mppi.__file__).parent
+    for path in root.rglob("*.py"):
+        names = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                names.update(a.name.split(".")[0] for a in node.names)
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                names.add(node.module.split(".")[0])
+        if "pymavlink" in names:
+            assert path.relative_to(root).parts[0] == "mavlink", path
+    code = "import sys, warp_mppi.experiments, warp_mppi.cli, warp_mppi.frames; print('pymavlink' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "False"
 
 
 # -- the command line ------------------------------------------------------------------------------------

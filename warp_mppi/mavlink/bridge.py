@@ -157,8 +157,9 @@ class Bridge:
 
     # -- connection ------------------------------------------------------------------------------------
 
-    def connect(self) -> None:
-        """Open the link and wait for the vehicle's HEARTBEAT (ConnectionError after connect_timeout)."""
+    def connect(self, stop: threading.Event | None = None) -> None:
+        """Open the link and wait for the vehicle's HEARTBEAT (ConnectionError after connect_timeout;
+        returns early, unconnected, once ``stop`` is set)."""
         cfg = self.cfg
         try:
             self.conn = mavutil.mavlink_connection(cfg.connect, source_system=cfg.source_system,
@@ -167,6 +168,8 @@ class Bridge:
             raise ConnectionError(f"cannot open {cfg.connect!r}: {exc}") from None
         deadline = time.monotonic() + cfg.connect_timeout
         while time.monotonic() < deadline:
+            if stop is not None and stop.is_set():
+                return
             self._heartbeat(time.monotonic())
             self._drain(time.monotonic())
             if self.vehicle_mode is not None:

@@ -155,7 +155,7 @@ def main(argv=None) -> int:
         if threading.current_thread() is threading.main_thread() else {}  # fmt: skip
     try:
         try:
-            bridge.connect()
+            bridge.connect(stop)
         except ConnectionError as exc:
             print(f"warp-mppi-mavlink: error: {exc}", file=sys.stderr)
             return 2
