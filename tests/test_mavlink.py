@@ -25,7 +25,7 @@ from warp_mppi.mavlink.bridge import Bridge, BridgeConfig, controller_limits, ma
 
 GOAL_NED = (2.0, 0.0, 1.0, 0.0)  # 2 m north of the start (0, 0, 1), facing north
 GOAL_ENU = np.array([0.0, 2.0, -1.0])
-MPPI = MPPIConfig(samples=256, horizon=25, noise_std=0.25)
+MPPI = MPPIConfig(samples=256, horizon=25)  # the vehicle file's noise (0.1)
 HEAVY = load("bluerov2-heavy")
 
 
@@ -42,7 +42,7 @@ def _bridge(port, mppi=MPPI, goal_ned=GOAL_NED, **kw) -> Bridge:
     return Bridge(cfg, HEAVY, load("bluerov2-heavy", variant="controller"), goal_ned=goal_ned, mppi=mppi)
 
 
-def _fly_to_goal(em: Emulator, timeout: float = 35.0) -> float:
+def _fly_to_goal(em: Emulator, timeout: float = 20.0) -> float:
     """Seconds until the plant is within 0.1 m of the goal and slower than 5 cm/s (fails after timeout)."""
     t0 = time.monotonic()
     while time.monotonic() - t0 < timeout:
@@ -188,7 +188,7 @@ def test_thrusters_mode_flies_to_the_goal_at_20_hz_without_arming():
     port = _port()
     em = Emulator(port, armed=False, passthrough=True, streams=("ODOMETRY",))  # the state from ODOMETRY alone
     em.start()
-    bridge = _bridge(port, MPPI.replace(horizon=40, noise_std=0.1), mode="thrusters", passthrough=True, rate=20.0)  # 2 s ahead
+    bridge = _bridge(port, MPPI.replace(horizon=40), mode="thrusters", passthrough=True, rate=20.0)  # 2 s ahead
     stop = threading.Event()
     try:
         bridge.connect()
@@ -203,7 +203,7 @@ def test_thrusters_mode_flies_to_the_goal_at_20_hz_without_arming():
         time.sleep(0.2)
         em.stop()
     overrides = _commands(em, "RC_CHANNELS_OVERRIDE")
-    assert len(overrides) > 100 and not _commands(em, "MANUAL_CONTROL") and not _commands(em, "COMMAND_LONG")
+    assert len(overrides) > 40 and not _commands(em, "MANUAL_CONTROL") and not _commands(em, "COMMAND_LONG")
     for _, f in overrides:
         assert all(1100 <= f[f"chan{i}_raw"] <= 1900 for i in range(1, 9))
         assert all(f[f"chan{i}_raw"] in (0, 65535) for i in range(9, 19))

@@ -29,6 +29,7 @@ if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":  # pymavlink was loaded befor
 
 from .. import checks, frames
 from ..control import MPPIConfig, MPPIController
+from ..experiments.scenario import REFERENCE_LENGTH, TASK_WEIGHTS
 from ..obstacles import check_obstacles
 from ..reference import Path
 from ..state import make_goal
@@ -104,11 +105,19 @@ def controller_limits(mapper: ardusub.ManualMapper) -> np.ndarray:
     return np.maximum(lim, 1e-6)
 
 
+def vehicle_weights(vehicle: Vehicle) -> np.ndarray:
+    """The built-in tasks' stage weights Q for this vehicle (warp_mppi.experiments.scenario): the
+    translational ones divided by (hull length / 2.6 m)^2, so that errors count in vehicle lengths."""
+    w = np.array(TASK_WEIGHTS, dtype=float)
+    w[[0, 1, 2, 4, 5, 6]] /= (vehicle.hull.size[0] / REFERENCE_LENGTH) ** 2
+    return w
+
+
 class Bridge:
     """One vehicle link: call :meth:`connect`, then :meth:`run` until ``stop`` is set (or ``duration``)."""
 
     def __init__(self, config: BridgeConfig, vehicle: Vehicle, model: Vehicle, goal_ned=None, path: Path | None = None,
-                 obstacles_enu=(), *, mppi: MPPIConfig | None = None):  # fmt: skip
+                 obstacles_enu=(), *, mppi: MPPIConfig | None = None, state_weights=None):  # fmt: skip
         self.cfg = cfg = config
         if vehicle.thrusters is None:
             raise ValueError(f"vehicle {vehicle.name} has no thrusters")
@@ -132,12 +141,12 @@ class Bridge:
         changes = dict(dt=1.0 / cfg.rate)
         if self.mapper is not None and base.action_limits is None:
             changes["action_limits"] = tuple(controller_limits(self.mapper))
+        # Q: the built-in tasks' weights for this vehicle's size (None) or the caller's; terminal: 100 x its pose part
+        sw = vehicle_weights(vehicle) if state_weights is None else checks.vector("state_weights", state_weights, 10)
         if cfg.depth_only:
-            sw = list(base.state_weights)
-            sw[0] = sw[1] = 0.0  # x, y: not measured
-            sw[4] = sw[5] = 0.0  # u, v: not measured
-            changes["state_weights"] = sw
-            changes["terminal_weights"] = [0.0, 0.0] + list(base.terminal_weights[2:])
+            sw[[0, 1, 4, 5]] = 0.0  # x, y, u, v: not measured
+        changes["state_weights"] = tuple(sw)
+        changes["terminal_weights"] = tuple(100.0 * sw[:4]) + (0.0,) * 6
         self.mppi_config = base.replace(**changes)
         self.controller = MPPIController(self.mppi_config, model, goal, check_obstacles(obstacles_enu))
         if path is not None:
