@@ -11,6 +11,8 @@ against the timed reference (trajectories), the RMS position error (station keep
 and the energy. The runs go in batches (warp_mppi.experiments.run_batch), --ray runs them as Ray tasks.
 """
 
+import sys
+
 from warp_mppi.experiments import CONTROLLERS
 from warp_mppi.experiments.study import add_batch_arguments, emit, main_guard, markdown_table, run_study, script_parser
 
@@ -29,6 +31,10 @@ def main(argv=None) -> int:
     table = f"missions_{vehicle.replace('/', '_')}"
     rows = []
     for case, r in run_study(args, cases, stem=lambda c: f"{c['scenario_name']}_{c['controller']}", tables=[table]):
+        if r.error is not None:  # a run of the batch that failed: the others are in the table
+            print(f"missions: {case['scenario_name']} {case['controller']} failed: {r.error}", file=sys.stderr)
+            rows.append([case["scenario_name"], case["controller"], *["-"] * 3, f"failed: {r.error}", *["-"] * 5])
+            continue
         m = r.metrics
         done = "-" if m["completed"] is None else ("yes" if m["completed"] else "no")
         rows.append([case["scenario_name"], case["controller"], m["cross_track_rms_error"], m["cross_track_max_error"],

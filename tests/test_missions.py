@@ -166,3 +166,19 @@ def test_recording_of_a_pid_on_a_trajectory_shows_its_aim(tmp_path):
         run(sc, make_controller("pid", sc), recorder=rec)
     _, chunks = read_entities(tmp_path / "h.rrd")
     assert len(column_rows(chunks, "/world/reference", "Points3D:positions")) == 10
+
+
+def test_missions_script_reports_a_failed_run_and_keeps_the_others(monkeypatch, capsys):
+    from scripts import SHORT, run_script
+
+    from warp_mppi.experiments.scenario import SCENARIOS, _BuiltIn
+
+    runaway = _BuiltIn("a push no vehicle survives", (0.0, 0.0, 0.0),
+                       fields=(("external_forces", ((0.5, (4e4, 0.0, 0.0, 0.0, 0.0, 0.0)),)),))  # fmt: skip
+    monkeypatch.setitem(SCENARIOS, "station-keeping", runaway)
+    args = [*SHORT, "--tasks", "survey", "station-keeping", "--controllers", "pid"]
+    assert run_script("missions.py", args, monkeypatch) == 0
+    out = capsys.readouterr()
+    rows = [line for line in out.out.splitlines() if line.startswith("| survey") or line.startswith("| station")]
+    assert len(rows) == 2 and "failed:" in rows[1] and "failed" not in rows[0]
+    assert "station-keeping pid failed:" in out.err
