@@ -134,9 +134,8 @@ def reference_kernel(track: ReferenceTrack, x0: wp.array(dtype=vec13), reference
     follows it at most at the path's speed, a = min(a + speed dt, s) (a = s at the first command),
     and step t asks for the point at a + speed (t + 1) dt (the end point, at rest, past it): a vehicle
     that falls behind is asked for the speed from where it is, one that runs ahead is held back to
-    the speed. TRAJECTORY: the
-    clock c is the time of x0 (0 at the first command, + dt per command); step t asks for the
-    trajectory at c + (t + 1) dt (its ends held at rest outside its times).
+    the speed. TRAJECTORY: the clock c is the time of x0 (0 at the first command, + dt per command);
+    step t asks for the trajectory at c + (t + 1) dt (its ends held at rest outside its times).
     """
     e = wp.tid()
     horizon = reference.shape[1]
