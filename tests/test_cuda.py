@@ -144,9 +144,9 @@ def test_cuda_path_and_trajectory_match_the_cpu_and_replay_in_the_graph():
     cfg = MPPIConfig(samples=512, device=CUDA, state_weights=survey.state_weights)
     graph, eager = (MPPIController(c, rexrov2("controller"), GOAL) for c in (cfg, cfg.replace(cuda_graph=False)))
     cpu = MPPIController(cfg.replace(device="cpu"), rexrov2("controller"), GOAL)
-    for ref in (survey.path, helix.trajectory):
+    for mission in (survey.path, helix.trajectory):
         for ctl in (graph, eager, cpu):
-            ctl.set_path(ref) if ref is survey.path else ctl.set_trajectory(ref)
+            ctl.set_path(mission) if mission is survey.path else ctl.set_trajectory(mission)
         for k in range(6):
             x = make_goal(survey.path.point_at(0.3 * k) + [0.0, 0.1, 0.0])
             np.testing.assert_array_equal(graph.command(x), eager.command(x))

@@ -113,7 +113,7 @@ def test_rounded_corners_are_tangent_arcs():
 def test_trajectory_reference_follows_the_clock():
     traj = Trajectory([0.0, 10.0, 20.0], [[0, 0, -50], [2, 0, -50], [2, 2, -50]], yaws=[0.0, 0.0, 90.0])
     ctl = controller()
-    dt, T = ctl.config.dt, ctl.config.horizon
+    dt = ctl.config.dt
     ctl.set_trajectory(traj)
     for _ in range(3):
         ctl.command(START)

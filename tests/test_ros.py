@@ -326,8 +326,9 @@ def test_goal_in_another_frame_is_refused(context):
     assert _nonzero(feed.wrenches[-1][1]) and ctl.mode == msgs.MODE_ACTIVE
 
 
-def test_shutdown_publishes_a_last_zero_wrench(context):
-    """A controller process stopped with SIGINT publishes a zero wrench after its commands."""
+def stops_with_a_last_zero(context, sig, odometry) -> None:
+    """Start a controller process, feed it ``odometry(k)`` (state of message k) until it commands a
+    non-zero wrench, send ``sig``: it must exit 0 with a zero wrench as its last command."""
     env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN))
     proc = subprocess.Popen(
         [sys.executable, "-m", "warp_mppi.ros.cli", "controller", "--ros-args", "-p", "samples:=200",
@@ -335,7 +336,7 @@ def test_shutdown_publishes_a_last_zero_wrench(context):
         env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     try:
-        node = add(context, rclpy.create_node("probe", context=context))
+        node = add(context, rclpy.create_node(f"probe_{int(sig)}", context=context))
         got = []
         node.create_subscription(WrenchStamped, "/rexrov/thruster_manager/input_stamped",
                                  lambda m: got.append(msgs.wrench_from_msg(m)), 10)  # fmt: skip
@@ -343,11 +344,11 @@ def test_shutdown_publishes_a_last_zero_wrench(context):
         t0, k = time.monotonic(), 0
         while not (got and _nonzero(got[-1])):
             k += 1
-            odom.publish(msgs.state_to_odometry(START, msgs.time_msg(k * 200_000_000), "world", "rexrov/base_link"))
+            odom.publish(msgs.state_to_odometry(odometry(k), msgs.time_msg(k * 200_000_000), "world", "rexrov/base_link"))
             spin_a_little(context, 20)
             assert proc.poll() is None, proc.communicate()[1]
             assert time.monotonic() - t0 < WALL_LIMIT
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(sig)
         _, err = proc.communicate(timeout=60)
         assert proc.returncode == 0, err
         spin_until(context, lambda: not _nonzero(got[-1]), "the last zero wrench")
@@ -355,6 +356,11 @@ def test_shutdown_publishes_a_last_zero_wrench(context):
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
+
+
+def test_shutdown_publishes_a_last_zero_wrench(context):
+    """A controller process stopped with SIGINT publishes a zero wrench after its commands."""
+    stops_with_a_last_zero(context, signal.SIGINT, lambda k: START)
 
 
 # -- parameters --------------------------------------------------------------------------------------

@@ -9,7 +9,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -17,10 +16,9 @@ import pytest
 rclpy = pytest.importorskip("rclpy")
 
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
-from nav_msgs.msg import Odometry  # noqa: E402
 from test_ros import (  # noqa: E402
-    DOMAIN, GOAL, START, WALL_LIMIT, Feeder, _nonzero, add, context, controller_node, params, spin_a_little,
-    spin_until,
+    GOAL, START, WALL_LIMIT, Feeder, _nonzero, add, context, controller_node, params, spin_a_little,
+    spin_until, stops_with_a_last_zero,
 )  # fmt: skip
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
@@ -277,32 +275,6 @@ def test_cli_flags_are_checked_before_anything_runs(tmp_path):
 
 
 def test_controller_stops_on_sigusr1_with_a_last_zero_wrench(context):
-    """SIGUSR1 (as SIGINT, SIGTERM, SIGHUP) ends the controller process with a last zero wrench."""
-    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN))
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "warp_mppi.ros.cli", "controller", "--ros-args", "-p", "samples:=200",
-         "-p", "horizon:=10", "-p", "goal:=[10.0, 0.0, -50.0]", "-p", "odometry_timeout:=1000.0"],
-        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
-    try:
-        node = add(context, rclpy.create_node("probe_usr1", context=context))
-        got = []
-        node.create_subscription(WrenchStamped, "/rexrov/thruster_manager/input_stamped",
-                                 lambda m: got.append(msgs.wrench_from_msg(m)), 10)  # fmt: skip
-        odom = node.create_publisher(Odometry, "/rexrov/pose_gt", 10)
-        t0, k = time.monotonic(), 0
-        while not (got and _nonzero(got[-1])):
-            k += 1
-            state = START if k % 2 else _bad("speed")  # bad odometry in between: the process lives on
-            odom.publish(msgs.state_to_odometry(state, msgs.time_msg(k * 200 * MS), "world", "rexrov/base_link"))
-            spin_a_little(context, 20)
-            assert proc.poll() is None, proc.communicate()[1]
-            assert time.monotonic() - t0 < WALL_LIMIT
-        proc.send_signal(signal.SIGUSR1)
-        _, err = proc.communicate(timeout=60)
-        assert proc.returncode == 0, err
-        spin_until(context, lambda: not _nonzero(got[-1]), "the last zero wrench")
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
+    """SIGUSR1 (as SIGINT, SIGTERM, SIGHUP) ends the controller process with a last zero wrench; bad
+    odometry in between does not end it."""
+    stops_with_a_last_zero(context, signal.SIGUSR1, lambda k: START if k % 2 else _bad("speed"))
