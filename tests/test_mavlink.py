@@ -149,7 +149,8 @@ def test_manual_mode_flies_to_the_goal_and_goes_neutral_on_stale_state(caplog):
         em.inject(lambda conn: conn.mav.statustext_send(mavutil.mavlink.MAV_SEVERITY_WARNING, b"Leak Detected"))
         took = _fly_to_goal(em)
         assert em.armed and bridge.stats["foreign"] >= 3 and bridge.stats["bad"] + bridge.stats["foreign"] >= 4
-        # the state stops: neutral after stale_after (0.5 s), then commands again when it resumes
+        # the state stops: neutral within 0.5 s (stale_after 0.4 s, the link watched every 20 ms between
+        # commands), then commands again when it resumes
         em.sending_state = False
         stopped = time.monotonic()
         time.sleep(1.2)
@@ -157,12 +158,33 @@ def test_manual_mode_flies_to_the_goal_and_goes_neutral_on_stale_state(caplog):
         neutral = [t for t, f in after if (f["x"], f["y"], f["z"], f["r"]) == (0, 0, 500, 0)]
         assert neutral, "no neutral command after the state stopped"
         latency = neutral[0] - stopped
-        assert 0.4 < latency <= 0.5 + 0.1 + 0.15  # stale_after + one control period + scheduling slack
+        assert 0.3 < latency <= 0.5  # as the emulator received it, at its 20 Hz tick
         em.sending_state = True
         resumed = time.monotonic()
         time.sleep(1.5)
         again = [f for t, f in _commands(em, "MANUAL_CONTROL") if t > resumed + 0.3]
         assert again and any((f["x"], f["y"], f["z"], f["r"]) != (0, 0, 500, 0) for f in again)
+        # the vehicle's own system sends a non-finite attitude, then a position out of range: neutral while
+        # it lasts, commands again after
+        for bad in ("attitude", "position"):
+            em.sending_state = False
+            time.sleep(0.15)
+
+            def wild(conn, bad=bad):
+                conn.mav.attitude_send(0, float("nan") if bad == "attitude" else 0.0, 0.0, 0.0, 0, 0, 0)
+                conn.mav.local_position_ned_send(0, 2e5 if bad == "position" else 0.0, 0.0, 1.0, 0, 0, 0)
+
+            sent = time.monotonic()
+            for _ in range(6):
+                em.inject(wild)
+                time.sleep(0.05)
+            wild_commands = [f for t, f in _commands(em, "MANUAL_CONTROL") if t > sent + 0.15]
+            assert wild_commands and all((f["x"], f["y"], f["z"], f["r"]) == (0, 0, 500, 0) for f in wild_commands)
+            em.sending_state = True
+            back = time.monotonic()
+            time.sleep(1.0)
+            assert any((f["x"], f["y"], f["z"], f["r"]) != (0, 0, 500, 0)
+                       for t, f in _commands(em, "MANUAL_CONTROL") if t > back + 0.3), bad  # fmt: skip
         print(f"manual: within 0.1 m after {took:.1f} s; neutral {latency * 1e3:.0f} ms after the state stopped")
     finally:
         stop.set()

@@ -2,9 +2,10 @@
 or RC_CHANNELS_OVERRIDE per thruster (thrusters mode, motor outputs in RC pass-through).
 
 Safety rules (docs/ardusub.md): a HEARTBEAT as a ground station at 1 Hz; never arms unless asked;
-neutral commands whenever the state is stale (older than ``stale_after``), non-finite or out of
-range, the vehicle is not in MANUAL (manual mode) or is disarmed, or the controller fails; neutral
-before it returns. A bad or foreign message is dropped and counted, never raised; each kind of
+neutral commands whenever the state is stale (older than ``stale_after``, 0.4 s: between commands
+the link is read every WATCH_PERIOD and neutral goes out as soon as the state turns stale, so it
+reaches the vehicle within 0.5 s of its last state), non-finite or out of range, the vehicle is not
+in MANUAL (manual mode) or is disarmed, or the controller fails; neutral before it returns. A bad or foreign message is dropped and counted, never raised; each kind of
 warning is logged a bounded number of times.
 """
 
@@ -46,6 +47,8 @@ MODES = ("manual", "thrusters")
 MAX_WARNINGS = 5  # per kind of warning; then one line saying that further ones are counted only
 
 
+WATCH_PERIOD = 0.02  # s between reads of the link while waiting for the next command
+
 @dataclasses.dataclass
 class BridgeConfig:
     """What the bridge connects to and how it commands (see ``warp-mppi-mavlink --help``)."""
@@ -60,7 +63,7 @@ class BridgeConfig:
     source_component: int = 190  # MAV_COMP_ID_MISSIONPLANNER, as QGroundControl
     target_system: int = 1
     target_component: int = 1
-    stale_after: float = 0.5
+    stale_after: float = 0.4
     connect_timeout: float = 10.0
     depth_only: bool = False
     calibration: ardusub.Calibration | None = None  # None: the vehicle file's (Calibration.from_vehicle)
@@ -393,9 +396,23 @@ class Bridge:
             self.stats["commands"] += 1
             self.stats["latency_s"].append(time.perf_counter() - t0)
 
+    def watch(self, now: float) -> None:
+        """Between commands: read what arrived and, if the state has just turned unusable (stale,
+        non-finite, out of range) while commanding, send neutral at once instead of at the next step."""
+        self._drain(now)
+        if not self._active:
+            return
+        _, reason = self.state(now)
+        if reason is not None:
+            self._set_reason(reason)
+            self._active = False
+            self.send_neutral()
+            self.stats["neutral"] += 1
+
     def run(self, stop: threading.Event | None = None, duration: float | None = None) -> None:
-        """Command at ``rate`` until ``stop`` is set or ``duration`` s passed; neutral (and a disarm if
-        this bridge armed) before returning."""
+        """Command at ``rate`` until ``stop`` is set or ``duration`` s passed, watching the state every
+        WATCH_PERIOD in between (:meth:`watch`); neutral (and a disarm if this bridge armed) before
+        returning."""
         stop = stop or threading.Event()
         period = 1.0 / self.cfg.rate
         start = next_t = time.monotonic()
@@ -403,11 +420,12 @@ class Bridge:
             while not stop.is_set() and (duration is None or time.monotonic() - start < duration):
                 self.step(time.monotonic())
                 next_t += period
-                delay = next_t - time.monotonic()
-                if delay < -period:  # fell behind (a slow command): skip, do not burst
+                if next_t - time.monotonic() < -period:  # fell behind (a slow command): skip, do not burst
                     next_t = time.monotonic()
-                elif delay > 0:
-                    stop.wait(delay)
+                while not stop.is_set() and (delay := next_t - time.monotonic()) > 0:
+                    stop.wait(min(delay, WATCH_PERIOD))
+                    if next_t - time.monotonic() > 0:
+                        self.watch(time.monotonic())
         finally:
             self.finish()
 

@@ -53,7 +53,9 @@ def _parser() -> argparse.ArgumentParser:
                     help="ArduSub's JS_GAIN_DEFAULT (default: the vehicle file's ardusub.pilot_gain, else 0.5)")
     ap.add_argument("--throttle-gain", type=float,
                     help="ArduSub's JS_THR_GAIN (default: the vehicle file's ardusub.throttle_gain, else 1.0)")
-    ap.add_argument("--stale-after", type=float, default=0.5, help="state older than this (s) sends neutral")
+    ap.add_argument("--stale-after", type=float, default=0.4,
+                    help="state older than this (s) sends neutral (default 0.4: neutral within 0.5 s of the last "
+                         "state; raise it for a position source slower than 5 Hz)")  # fmt: skip
     ap.add_argument("--connect-timeout", type=float, default=10.0, help="seconds to wait for the vehicle's HEARTBEAT")
     ap.add_argument("--duration", type=float, help="stop after this many seconds (default: until Ctrl-C)")
     return ap
