@@ -131,7 +131,7 @@ def observe_kernel(
             e = mass_times(model, state_twist(x) - state_twist(predicted)) / obs.dt
             # the twist the damping acted on over the period (mean of the two measurements)
             nu = 0.5 * (relative_twist(p, c, has_c) + relative_twist(x, c, has_c))
-            step = wp.spatial_vector()  # the constant wrench's change, body frame
+            step = wp.spatial_vector()  # the innovation the constant wrench takes (alpha times it), body frame
             for i in range(6):
                 if obs.adapt != 0 and wp.abs(nu[i]) >= obs.gate[i]:
                     # moving: the damping alone, RLS with forgetting on y = e_i, phi = [-s, -|s| s],
@@ -154,11 +154,13 @@ def observe_kernel(
                 elif obs.adapt == 0 or wp.abs(du[i]) <= obs.steady * obs.action_scale[i]:
                     # slow (or no adaptation): the constant alone, the first-order filter of the innovation,
                     # with adaptation only while the command holds steady
-                    step[i] = obs.gain * e[i]
+                    step[i] = e[i]
             correction[env] = corr
             f = wp.quat_rotate(state_quat(x), spatial_top(step))
             mo = spatial_bottom(step)
-            d = d + wp.spatial_vector(f[0], f[1], f[2], mo[0], mo[1], mo[2])
+            # alpha after the rotation, as before the damping correction existed: without adaptation the
+            # estimate is the same, bit for bit
+            d = d + obs.gain * wp.spatial_vector(f[0], f[1], f[2], mo[0], mo[1], mo[2])
             for i in range(6):
                 d[i] = wp.clamp(d[i], -obs.bound[i], obs.bound[i])
             disturbance[env] = d

@@ -1,6 +1,6 @@
 """Model mismatch: the plant's damping differs from MPPI's model, the controller is told nothing.
-MPPI with the online damping adaptation (default) against the constant-wrench estimate alone
-(``adapt_damping=False``, the estimator before issue 27):
+MPPI with the online damping adaptation (``adapt_damping=True``, opt-in) against the default
+constant-wrench estimate alone (``adapt_damping=False``, the estimator before issue 27):
 
 * RexROV2 forward (10 m): plant damping x 1, x 0.5 and x 2 on every axis, and x 2 on each axis alone;
 * BlueROV2 Heavy: 2 m forward, 1 m down and 90 degrees of yaw with plant damping (0.5, 0.35, 0.4) in
