@@ -459,12 +459,10 @@ class Recorder:
 
 def _tracked_path(scenario):
     """(path, tracker window) for the cross-track plot of a scenario with a path or trajectory, or None."""
-    from .reference import Path
-
     ref = scenario.reference
     if ref is None:
         return None
-    path = ref if isinstance(ref, Path) else ref.as_path()
+    path = ref.as_path()
     return path, path.window(float(scenario.plant_vehicle().hull.size[0]))
 
 

@@ -188,6 +188,10 @@ class Path:
         """Desired yaw (rad) at arc length ``s``."""
         return float(np.interp(np.clip(s, 0.0, self.length), self.station, self.yaws))
 
+    def as_path(self) -> Path:
+        """Itself: what its cross-track error is measured against (as :meth:`Trajectory.as_path`)."""
+        return self
+
     def track(self, positions, window: float, progress: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """The controller's progress rule on a sequence of ``positions`` (N, 3): the progress (N,) (m)
         after each and the distance (N,) (m) from each to the path at that progress (the
@@ -196,7 +200,7 @@ class Path:
         a, b = self.polyline[:-1], self.polyline[1:]
         s0, lengths = self.station[:-1], np.diff(self.station)
         live = lengths > 0.0
-        seg = 0
+        seg = int(np.clip(np.searchsorted(self.station, progress, side="right") - 1, 0, len(a) - 1))  # holds progress
         out_s, out_d = np.empty(len(pos)), np.empty(len(pos))
         for k, p in enumerate(pos):
             hi = seg

@@ -692,10 +692,10 @@ class _MPPIBase:
             raise ValueError(f"the {type(ref).__name__.lower()} has {len(pts)} polyline points (with rounded corners); "
                              f"MPPIConfig.max_reference_points = {P} holds at most {P}")  # fmt: skip
         tr = self._track
-        pad = lambda a, width: np.concatenate([a, np.repeat(a[-1:], P - len(a), axis=0)]).astype(np.float32)  # noqa: E731
-        wp.copy(tr.points[env], wp.array(pad(pts, 3), dtype=wp.vec3, device="cpu"))
-        wp.copy(tr.station[env], wp.array(pad(station, 1), dtype=float, device="cpu"))
-        wp.copy(tr.yaw[env], wp.array(pad(yaws, 1), dtype=float, device="cpu"))
+        pad = lambda a: np.concatenate([a, np.repeat(a[-1:], P - len(a), axis=0)]).astype(np.float32)  # noqa: E731
+        wp.copy(tr.points[env], wp.array(pad(pts), dtype=wp.vec3, device="cpu"))
+        wp.copy(tr.station[env], wp.array(pad(station), dtype=float, device="cpu"))
+        wp.copy(tr.yaw[env], wp.array(pad(yaws), dtype=float, device="cpu"))
         is_path = isinstance(ref, Path)
         window = ref.window(self.vehicle.hull.size[0]) if is_path else 0.0
         self._write_track([env], count=len(pts), speed=ref.speed if is_path else 0.0, window=window)

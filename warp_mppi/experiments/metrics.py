@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import files
-from ..reference import Path, Trajectory
+from ..reference import Trajectory
 from ..state import AXES
 
 ACQUISITION = 0.05  # fraction of a path's length not counted in the cross-track metrics (acquiring the first line)
@@ -138,7 +138,7 @@ def reference_metrics(scenario, hull_length: float, t: np.ndarray, states: np.nd
     out.update(dict.fromkeys(keys))
     if ref is None:
         return out
-    path = ref if isinstance(ref, Path) else ref.as_path()
+    path = ref.as_path()
     progress, cross = path.track(states[:, :3], path.window(hull_length))
     counted = progress >= ACQUISITION * path.length
     end_reached = (progress >= path.length - scenario.switch_distance) & (

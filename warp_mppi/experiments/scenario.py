@@ -283,7 +283,7 @@ MAX_FILE_ENTRIES = 1_000_000
 MAX_FILE_INT = 10**18  # integers beyond this are refused by magnitude (no float overflow later)
 
 
-def _check_file_values(data: dict, p: pathlib.Path) -> None:
+def _check_file_values(data: dict, p: pathlib.Path, label: str = "scenario file") -> None:
     """Every value of a scenario file is of the kind its key takes (ValueError naming the file and the
     key path): strings only for ``name``, ``vehicle``, ``buoyancy``, ``description`` and an obstacle's
     ``type``; finite numbers (never ``true``/``false``) everywhere else; objects only for obstacles;
@@ -294,26 +294,26 @@ def _check_file_values(data: dict, p: pathlib.Path) -> None:
         where, v, key = todo.pop()
         seen += 1
         if seen > MAX_FILE_ENTRIES:
-            raise ValueError(f"scenario file {p} has more than {MAX_FILE_ENTRIES} values")
+            raise ValueError(f"{label} {p} has more than {MAX_FILE_ENTRIES} values")
         obstacle = where.startswith("obstacles[") and where.count("[") == 1
         if isinstance(v, str) and where == "path.heading":
             continue
         if isinstance(v, bool):
-            raise ValueError(f"scenario file {p}: {where} must be a number, got {json.dumps(v)}")
+            raise ValueError(f"{label} {p}: {where} must be a number, got {json.dumps(v)}")
         if v is None:
             if where not in _FILE_NULLABLE:
-                raise ValueError(f"scenario file {p}: {where} must not be null")
+                raise ValueError(f"{label} {p}: {where} must not be null")
         elif isinstance(v, str):
             if where not in _FILE_STRINGS and not (obstacle and where.endswith(".type")):
-                raise ValueError(f"scenario file {p}: {where} must be a number, got {v!r}")
+                raise ValueError(f"{label} {p}: {where} must be a number, got {v!r}")
         elif where in _FILE_STRINGS:
-            raise ValueError(f"scenario file {p}: {where} must be a string, got {v!r}")
+            raise ValueError(f"{label} {p}: {where} must be a string, got {v!r}")
         elif isinstance(v, (int, float)):
             if isinstance(v, int) and abs(v) > MAX_FILE_INT:
-                raise ValueError(f"scenario file {p}: {where} must be a finite number, got an integer of "
+                raise ValueError(f"{label} {p}: {where} must be a finite number, got an integer of "
                                  f"{len(str(abs(v)))} digits")  # fmt: skip
             if not np.isfinite(v):
-                raise ValueError(f"scenario file {p}: {where} must be a finite number, got {v!r}")
+                raise ValueError(f"{label} {p}: {where} must be a finite number, got {v!r}")
         elif isinstance(v, list):
             todo += reversed([(f"{where}[{i}]", item, key) for i, item in enumerate(v)])
         elif isinstance(v, dict) and key == "obstacles" and where.count("[") == 1 and "." not in where:
@@ -324,7 +324,7 @@ def _check_file_values(data: dict, p: pathlib.Path) -> None:
             what = "an object" if isinstance(v, dict) else f"a {type(v).__name__}"
             kind = ("a list of obstacle objects" if where == "obstacles" else "a mapping" if where in ("path", "trajectory")
                     else "a number or a list of numbers")  # fmt: skip
-            raise ValueError(f"scenario file {p}: {where} must be {kind}, not {what}")
+            raise ValueError(f"{label} {p}: {where} must be {kind}, not {what}")
 
 
 def _file_goal(value, where: str) -> np.ndarray:
@@ -357,7 +357,7 @@ def load_path(path) -> Path:
     if set(data) == {"path"}:
         data = data["path"]
     if isinstance(data, dict):
-        _check_file_values({"path": data}, p)
+        _check_file_values({"path": data}, p, "path file")
     return path_from_dict(data, f"path file {p}")
 
 
