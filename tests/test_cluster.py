@@ -13,7 +13,7 @@ ARGS = [*SHORT, "--seeds", "2", "--conditions", "thruster", "noise", "buoyancy"]
 
 @pytest.fixture(scope="module")
 def local_ray():
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, _node_ip_address="127.0.0.1")  # loopback
     yield
     ray.shutdown()
 
