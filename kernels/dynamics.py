@@ -59,11 +59,13 @@ class VehicleModel:
 
 @wp.struct
 class ModelCorrection:
-    """An online correction of the damping diagonals of a :class:`VehicleModel` (added to them by
-    :func:`corrected_model`; see warp_mppi/control/estimator.py)."""
+    """An online correction of a :class:`VehicleModel`: of its damping diagonals (added to them by
+    :func:`corrected_model`) and of the water current it assumes (added to the known one by
+    :func:`model_current`); see warp_mppi/control/estimator.py."""
 
     linear: wp.spatial_vector  # added to the linear damping diagonal, N/(m/s) and N m/(rad/s)
     quadratic: wp.spatial_vector  # added to the quadratic damping diagonal, N/(m/s)^2 and N m/(rad/s)^2
+    current: wp.vec3  # estimated world-frame current (m/s, horizontal), added to the known current
 
 
 @wp.func
@@ -76,6 +78,13 @@ def corrected_model(model: VehicleModel, c: ModelCorrection):
     m.damping_linear_full = model.damping_linear_full + wp.diag(c.linear)
     m.damping_quadratic_full = model.damping_quadratic_full + wp.diag(c.quadratic)
     return m
+
+
+@wp.func
+def model_current(known: wp.vec3, c: ModelCorrection):
+    """The world current (m/s) the corrected model assumes: the known one plus the estimated one (the
+    known one, bit for bit, while the estimate is zero)."""
+    return known + c.current
 
 
 @wp.func_native(

@@ -9,11 +9,13 @@ from .dynamics import (
     corrected_model,
     current_flag,
     integrate,
+    model_current,
     restoring_wrench,
     spatial_bottom,
     spatial_top,
     state_quat,
     state_twist,
+    twist_acceleration,
     vec13,
 )
 
@@ -39,6 +41,7 @@ class Observer:
     quadratic_high: wp.spatial_vector
     steady: float  # with adapt: the constant of axis i is updated only while |u_k-1 - u_k-2|_i <= steady x limit_i
     prior: wp.vec2  # P_0 (and the cap of P's diagonal): variances of the normalised linear and quadratic parameters
+    current_gain: float  # with adapt: p = alpha / (1 - alpha), the current filter's gain k = p r / (1 + p r^2)
 
 
 @wp.func
@@ -78,7 +81,7 @@ def reset_estimate_kernel(
     covariance: wp.array2d(dtype=wp.mat22),
     last_command: wp.array(dtype=wp.spatial_vector),
 ):
-    """Zero the damping correction and the last command, restart the covariance at P_0 of environment ``env`` + thread
+    """Zero the damping and current corrections and the last command, restart the covariance at P_0 of environment ``env`` + thread
     (launch with dim = 1 for one environment, or env = 0 and dim = E for all)."""
     e = env + wp.tid()
     correction[e] = ModelCorrection()
@@ -122,18 +125,25 @@ def observe_kernel(
             if p[i] != x[i]:
                 held = 0
         if held == 0:
-            c = current[env]
-            has_c = current_flag(c)
             corr = correction[env]
+            c = model_current(current[env], corr)
+            has_c = current_flag(c)
             m = corrected_model(model, corr)
             predicted = integrate(m, p, u, c, d, obs.dt, obs.method, has_c)
             # generalised force the model lacked, in the body frame at the measured attitude
             e = mass_times(model, state_twist(x) - state_twist(predicted)) / obs.dt
             # the twist the damping acted on over the period (mean of the two measurements)
             nu = 0.5 * (relative_twist(p, c, has_c) + relative_twist(x, c, has_c))
+            # the vehicle's own motion (over the ground) decides which part learns: without adaptation the
+            # relative twist, as before the current estimate existed
+            motion = nu
+            if obs.adapt != 0:
+                motion = 0.5 * (state_twist(p) + state_twist(x))
+            q = state_quat(x)
+            b = wp.quat_rotate_inv(q, corr.current)  # the estimated current's body components (m/s)
             step = wp.spatial_vector()  # the innovation the constant wrench takes (alpha times it), body frame
             for i in range(6):
-                if obs.adapt != 0 and wp.abs(nu[i]) >= obs.gate[i]:
+                if obs.adapt != 0 and wp.abs(motion[i]) >= obs.gate[i]:
                     # moving: the damping alone, RLS with forgetting on y = e_i, phi = [-s, -|s| s],
                     # s = nu_i / v_c, theta = [dl_i v_c, dq_i v_c^2]
                     s = nu[i] / obs.speed[i]
@@ -152,9 +162,26 @@ def observe_kernel(
                     corr.quadratic[i] = wp.clamp(corr.quadratic[i] + theta[1] / (v * v), obs.quadratic_low[i],
                                                  obs.quadratic_high[i])  # fmt: skip
                 elif obs.adapt == 0 or wp.abs(du[i]) <= obs.steady * obs.action_scale[i]:
-                    # slow (or no adaptation): the constant alone, the first-order filter of the innovation,
-                    # with adaptation only while the command holds steady
-                    step[i] = e[i]
+                    if obs.adapt != 0 and i < 2:
+                        # still over the ground, horizontal axis: the current b (body components), filtered
+                        # in its force on a still vehicle F = g(b) = dl b + dq |b| b; r = g'(nu_r) / g'(b) is
+                        # the slope of the model's drag in F (1 for a still vehicle: nu_r = -b)
+                        dlc = m.damping_linear[i]
+                        dqc = m.damping_quadratic[i]
+                        if dlc + dqc > 0.0:  # (an axis without drag feels no current)
+                            lo = obs.gate[i]
+                            rc = (dlc + 2.0 * dqc * wp.max(wp.abs(nu[i]), lo)) / (dlc + 2.0 * dqc * wp.max(wp.abs(b[i]), lo))
+                            kc = obs.current_gain * rc / (1.0 + obs.current_gain * rc * rc)
+                            force = wp.clamp(dlc * b[i] + dqc * wp.abs(b[i]) * b[i] + kc * e[i], -obs.bound[i],
+                                             obs.bound[i])  # fmt: skip
+                            b[i] = 2.0 * force / (dlc + wp.sqrt(dlc * dlc + 4.0 * dqc * wp.abs(force)))  # g^-1
+                    else:
+                        # slow (or no adaptation): the constant alone, the first-order filter of the
+                        # innovation, with adaptation only while the command holds steady
+                        step[i] = e[i]
+            if obs.adapt != 0:
+                cw = wp.quat_rotate(q, b)
+                corr.current = wp.vec3(cw[0], cw[1], 0.0)  # a current in the water column is horizontal
             correction[env] = corr
             f = wp.quat_rotate(state_quat(x), spatial_top(step))
             mo = spatial_bottom(step)
@@ -170,6 +197,12 @@ def observe_kernel(
     q = state_quat(x)
     f_b = wp.quat_rotate_inv(q, spatial_top(d))
     load = restoring_wrench(model, q) + wp.spatial_vector(f_b[0], f_b[1], f_b[2], d[3], d[4], d[5])
+    if obs.adapt != 0:  # the corrected model's whole load on a still vehicle, its current's drag included
+        corr = correction[env]
+        c = model_current(current[env], corr)
+        m = corrected_model(model, corr)
+        load = mass_times(model, twist_acceleration(m, q, wp.spatial_vector(), wp.spatial_vector(), c, d,
+                                                    current_flag(c)))  # fmt: skip
     h = wp.spatial_vector()
     for i in range(6):
         if obs.action_scale[i] > 0.0:  # 0 on an axis the vehicle cannot actuate

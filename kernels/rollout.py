@@ -3,7 +3,9 @@
 import warp as wp
 
 from .costs import CostWeights, Obstacle, collision_depth, stage_cost, terminal_cost
-from .dynamics import ModelCorrection, VehicleModel, corrected_model, current_flag, integrate, state_position, vec13
+from .dynamics import (
+    ModelCorrection, VehicleModel, corrected_model, current_flag, integrate, model_current, state_position, vec13,
+)
 
 # CUDA only (Warp ignores it for CPU builds): approximate division, square root and logarithm. The
 # rollout of K = 2000 samples is latency-bound on a GPU; this takes a command from 0.131 to 0.097 ms on
@@ -115,8 +117,9 @@ class RolloutInputs:
     dimension E): ``weights[e]``, ``sampling[e]``, the state ``x0[e]``, the reference
     ``reference[e, t]`` (the desired state after step t, kernels/reference.py), the plan
     ``plan[e, :]``, the noise seed ``seed[e]``, ``current[e]`` (world, m/s), ``disturbance[e]``
-    (world force N, body moment N m), ``correction[e]`` (the damping correction the estimator learnt,
-    added to the model's, :func:`~kernels.dynamics.corrected_model`) and the first ``obstacle_count[e]`` obstacles of
+    (world force N, body moment N m), ``correction[e]`` (the damping and current corrections the
+    estimator learnt, added to the model's, :func:`~kernels.dynamics.corrected_model` and
+    :func:`~kernels.dynamics.model_current`) and the first ``obstacle_count[e]`` obstacles of
     ``obstacles[e, :]``; the model and the ``body`` spheres are shared. Outputs: costs[e, k],
     noise[e, :, k], collided[e, k], escape[e, k] and, if ``store_positions``, positions[e, k, 0..T]."""
 
@@ -162,7 +165,7 @@ def rollout_kernel(args: RolloutInputs, sample_offset: int):
     sp = args.sampling[e]
     x = args.x0[e]
     s = args.seed[e]
-    c = args.current[e]
+    c = model_current(args.current[e], args.correction[e])
     d = args.disturbance[e]
     model = corrected_model(args.model, args.correction[e])
     has_c = current_flag(c)
@@ -220,7 +223,7 @@ def plan_rollout_kernel(
     e = wp.tid() + env_offset
     sp = sampling[e]
     x = x0[e]
-    c = current[e]
+    c = model_current(current[e], correction[e])
     has_c = current_flag(c)
     m = corrected_model(model, correction[e])
     states[e, 0] = x

@@ -36,7 +36,7 @@ per lane from the vector loop.
 import warp as wp
 
 from .costs import obstacle_distance, sphere_center, terminal_cost
-from .dynamics import corrected_model, current_flag, state_position, state_quat, vec13
+from .dynamics import corrected_model, current_flag, model_current, state_position, state_quat, vec13
 from .rollout import ESCAPE_STEP, RolloutInputs, sample_noise, sample_step
 
 LANES = 16  # samples per thread: a multiple of the vector width (8 floats in ymm, 16 in zmm)
@@ -97,7 +97,7 @@ def make_kernel(
         grp = wp.tid() + group_offset
         e = grp // per_env
         base = (grp - e * per_env) * LANES
-        c = args.current[e]
+        c = model_current(args.current[e], args.correction[e])  # the known current and the estimate
         if current_flag(c) != has_current:
             return  # the other kernel's environment
         model = corrected_model(args.model, args.correction[e])  # the environment's damping correction

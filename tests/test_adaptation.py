@@ -94,6 +94,33 @@ def test_correction_learns_a_plant_with_twice_the_surge_drag():
     assert np.all(np.abs(corr[-1][:, 1:]) < 0.05 * np.abs(corr[-1][:, :1]).max())  # other axes barely touched
 
 
+def test_still_vehicle_learns_an_unknown_current():
+    """Holding station in a 0.32 m/s current the model does not know: with the adaptation the estimate
+    takes it for a current (within 10 %), and the constant wrench keeps nothing of it horizontally
+    (the model's drag at every relative velocity is then right); without it, the constant wrench
+    takes the current's force and the current estimate stays zero."""
+    vehicle = load("rexrov2", variant="controller")
+    true = np.array([0.2, -0.25, 0.0])
+    hold = make_state([0.0, 0.0, -50.0])
+    force = {}
+    for adapt in (True, False):
+        ctl = MPPIController(MPPIConfig(samples=256, adapt_damping=adapt), vehicle, hold)
+        sim = Simulator(vehicle, physics_dt=DT, integrator="rk2", thrusters=False, current=true)
+        sim.reset(hold)
+        x = sim.states[0]
+        for _ in range(300):
+            u = ctl.command(x)
+            assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= ctl.action_limits)
+            x = sim.step(u, DT)[0]
+        assert np.linalg.norm(x[:3] - hold[:3]) < 0.05
+        force[adapt] = ctl.disturbance[:2]
+        if adapt:
+            assert np.linalg.norm(ctl.current_estimate - true) < 0.1 * np.linalg.norm(true)
+        else:
+            np.testing.assert_array_equal(ctl.current_estimate, np.zeros(3))
+    assert np.linalg.norm(force[True]) < 0.05 * np.linalg.norm(force[False])
+
+
 def test_correction_stays_in_its_bounds_and_resets():
     """A plant with a tenth of the model's damping: the correction stops where the model keeps 10 % of
     its damping (never propulsive); reset() clears it; adapt_damping=False keeps it at zero."""
@@ -118,7 +145,8 @@ def test_correction_stays_in_its_bounds_and_resets():
 
 def test_rollouts_use_the_corrected_model():
     """After learning, predict() (the noise-free plan through the rollout's model) differs from the
-    same plan on the uncorrected model, and matches the model with the correction added by hand."""
+    same plan on the uncorrected model, and matches the model with the correction (damping and
+    current) added by hand."""
     from warp_mppi import model as wmodel
     from warp_mppi.vehicles import Vehicle  # noqa: F401 (type only)
 
@@ -137,40 +165,46 @@ def test_rollouts_use_the_corrected_model():
     plan = ctl.plan
     y = x.copy()
     for t in range(len(plan)):
-        y = wmodel.step(fixed, y, plan[t], DT, "rk2", disturbance=ctl.disturbance)[0]
+        y = wmodel.step(fixed, y, plan[t], DT, "rk2", current=ctl.current + ctl.current_estimate,
+                        disturbance=ctl.disturbance)[0]  # fmt: skip
         np.testing.assert_allclose(states[t + 1], y, rtol=1e-4, atol=1e-4)
     assert abs(c[0, 0]) + abs(c[1, 0]) > 1.0
 
 
 def test_quiet_at_hold_with_measurement_noise():
     """Exact model (the model as the plant), the robustness suite's measurement noise, holding: the
-    damping correction stays put (no axis moves fast enough) and the hold error is within 10 % of
-    the estimator off's (and of the constant-only estimator's)."""
+    damping correction stays put (no axis moves fast enough), the current estimate fluctuates about
+    zero (a still RexROV2 feels 0.1 m/s as 17 N, within the noise of the force it estimates), and the
+    hold error, summed over three noise seeds (one seed's 200 commands measure it to about +-10 %),
+    is within 10 % of the estimator off's."""
     noise = np.r_[[0.05] * 3, [0.005] * 4, [0.02] * 6]
     vehicle = load("rexrov2", variant="controller")
     hold = make_state([0.0, 0.0, -50.0])
-    errors = {}
-    for name, cfg in (("adapt", MPPIConfig(samples=256, adapt_damping=True)),
-                      ("off", MPPIConfig(samples=256, estimate_disturbance=False))):
-        ctl = MPPIController(cfg, vehicle, hold)
-        sim = model_plant(vehicle)
-        rng = np.random.default_rng(4)
-        x, err, est = sim.states[0], [], []
-        for _ in range(300):
-            x = sim.step(ctl.command(x + rng.normal(size=13) * noise), DT)[0]
-            err.append(np.linalg.norm(x[:3] - hold[:3]))
-            est.append(np.r_[ctl.disturbance, ctl.model_correction.ravel()])
-        errors[name] = np.mean(err[100:])
-        if name == "adapt":
-            est = np.array(est)
-            largest = max(np.abs(np.diag(vehicle.damping_linear)).max(), np.abs(np.diag(vehicle.damping_quadratic)).max())
-            assert np.all(np.abs(est[:, 6:]) < 0.02 * largest)
+    errors = {"adapt": 0.0, "off": 0.0}
+    largest = max(np.abs(np.diag(vehicle.damping_linear)).max(), np.abs(np.diag(vehicle.damping_quadratic)).max())
+    for seed in (4, 5, 6):
+        for name, cfg in (("adapt", MPPIConfig(samples=256, adapt_damping=True)),
+                          ("off", MPPIConfig(samples=256, estimate_disturbance=False))):  # fmt: skip
+            ctl = MPPIController(cfg, vehicle, hold)
+            sim = model_plant(vehicle)
+            rng = np.random.default_rng(seed)
+            x, err, est = sim.states[0], [], []
+            for _ in range(300):
+                x = sim.step(ctl.command(x + rng.normal(size=13) * noise), DT)[0]
+                err.append(np.linalg.norm(x[:3] - hold[:3]))
+                est.append(np.r_[ctl.model_correction.ravel(), ctl.current_estimate])
+            errors[name] += np.mean(err[100:])
+            if name == "adapt":
+                est = np.array(est)
+                assert np.all(np.abs(est[:, :12]) < 0.02 * largest)
+                current = est[100:, 12:14]
+                # unbiased: 200 commands hold ~10 independent values (its filter's 2 s), so +-0.1 is 2.5 sigma
+                assert np.all(np.abs(current.mean(axis=0)) < 0.1) and np.all(np.sqrt(np.mean(current**2, axis=0)) < 0.2)
     assert errors["adapt"] <= 1.1 * errors["off"]
 
 
 def test_correction_is_recorded(tmp_path):
-    """The recording of an MPPI run holds the damping correction's 12 series, and its last row is
-    the controller's model_correction."""
+    """The recording of an MPPI run holds the damping correction's series and the current estimate's."""
     import rerun as rr
 
     from warp_mppi.experiments import get_scenario, run
@@ -181,9 +215,8 @@ def test_correction_is_recorded(tmp_path):
     ctl = MPPIController(cfg, sc.controller_vehicle(), sc.waypoints[0])
     with Recorder(tmp_path / "adapt.rrd", sc, rollouts=0) as rec:
         run(sc, ctl, recorder=rec)
-    chunks = [c for c in rr.chunk.RrdReader(str(tmp_path / "adapt.rrd")).stream().to_chunks()
-              if c.entity_path == "/plots/model_correction"]  # fmt: skip
-    assert chunks
+    paths = {c.entity_path for c in rr.chunk.RrdReader(str(tmp_path / "adapt.rrd")).stream().to_chunks()}
+    assert {"/plots/model_correction", "/plots/current_estimate"} <= paths
     assert np.abs(ctl.model_correction).max() > 0.0  # 2 s at up to 1 m/s against twice the drag
 
 
@@ -203,4 +236,6 @@ def test_cuda_correction_inside_the_graph_equals_eager():
         np.testing.assert_array_equal(graph.command(x), eager.command(x))
         corrections.append(graph.model_correction)
     np.testing.assert_array_equal(graph.model_correction, eager.model_correction)
+    np.testing.assert_array_equal(graph.current_estimate, eager.current_estimate)
     assert np.abs(corrections[-1]).max() > 0.0  # the commands did not match the model: it adapted
+    assert np.abs(graph.current_estimate).max() > 0.0  # still across: the sway innovation went to the current

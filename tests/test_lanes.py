@@ -78,6 +78,21 @@ def test_lanes_match_scalar_bit_for_bit(integrator, current, body):
     assert 0 < a.info.collided < 999
 
 
+def test_lanes_match_scalar_with_the_estimated_current():
+    """adapt_damping: the current the estimator learns on the device is in every rollout (the lanes
+    driver runs the kernels of both current flags); commands, costs and estimates equal the scalar's."""
+    kw = dict(samples=999, threads=3, noise_std=0.3, collision_body="vehicle", vehicle_radius=0.2, adapt_damping=True)
+    a, b = controller("scalar", **kw), controller("lanes", **kw)
+    for step in range(4):
+        x = moving_start(step)
+        x[8] = 0.0  # still across: the sway innovation is taken for a current
+        np.testing.assert_array_equal(b.command(x), a.command(x))
+        np.testing.assert_array_equal(b.costs, a.costs)
+        np.testing.assert_array_equal(b.current_estimate, a.current_estimate)
+        np.testing.assert_array_equal(b.model_correction, a.model_correction)
+    assert np.abs(a.current_estimate).max() > 0.0
+
+
 @pytest.mark.filterwarnings("ignore:MPPI. no sampled trajectory")
 def test_lanes_match_scalar_when_every_sample_collides():
     """The vehicle's spheres against OBSTACLES: every sample collides, the plan follows the escape

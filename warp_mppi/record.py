@@ -19,6 +19,8 @@ Entity layout (timelines ``step`` and ``sim_time``)::
     plots/disturbance           Scalars estimated disturbance: world force X Y Z (N), body moment K M N (N m)
     plots/model_correction      Scalars the damping correction learnt online (controllers with a
                                 ``model_correction``, e.g. MPPI): linear and quadratic, per axis
+    plots/current_estimate      Scalars the water current learnt online (controllers with a
+                                ``current_estimate``, e.g. MPPI): world x, y (m/s)
     plots/compute_ms            Scalars time per command (ms)
     plots/cross_track           Scalars cross-track error (m) against the path (with a path or trajectory)
 
@@ -292,6 +294,7 @@ class Recorder:
             rec.log(f"plots/{entity}", rr.SeriesLines(names=list(p.names), colors=list(p.colors)), static=True)
         # the damping correction (controllers with a model_correction): logged, not in the default layout
         rec.log("plots/model_correction", rr.SeriesLines(names=MODEL_CORRECTION_SERIES), static=True)
+        rec.log("plots/current_estimate", rr.SeriesLines(names=["x", "y"]), static=True)
 
     def _set_time(self, step: int, sim_time: float) -> None:
         self.rec.set_time("step", sequence=step)
@@ -392,6 +395,9 @@ class Recorder:
         correction = getattr(controller, "model_correction", None)
         if correction is not None:
             self._scalars("plots/model_correction", k, sim_time, np.ravel(correction))
+        current = getattr(controller, "current_estimate", None)
+        if current is not None:
+            self._scalars("plots/current_estimate", k, sim_time, np.ravel(current)[:2])
         if np.isfinite(info.min_cost):
             self._scalars("plots/cost", k, sim_time, [info.min_cost, info.mean_cost])
         rr, rec = self.rr, self.rec

@@ -1,5 +1,5 @@
 """Offset-free MPPI: an online estimate of the generalised force the prediction model lacks, and of
-the error of its damping.
+the error of its damping and of the water current it assumes.
 
 Every command first runs ``observe_kernel`` (``kernels/estimate.py``), one thread on the device, inside
 the CUDA graph on GPUs. With the measured state ``x_k``, the previous measured state ``x_{k-1}``, the
@@ -33,7 +33,7 @@ what does not. Per body axis i (a diagonal model of the drag error, as the dampi
     e_i = -dl_i nu_i - dq_i |nu_i| nu_i + c_i + noise,
 
 with ``nu`` the relative twist ``nu - [R^T v_c; 0]`` averaged over the period (the mean of the two
-measurements), ``dl``/``dq`` the corrections of the linear/quadratic damping diagonals and ``c`` the
+measurements; ``v_c`` the known current plus the estimated one, below), ``dl``/``dq`` the corrections of the linear/quadratic damping diagonals and ``c`` the
 constant. The corrections are found by recursive least squares with exponential forgetting
 (Ljung & Soderstrom 1983, *Theory and Practice of Recursive Identification*, ch. 2; Astrom &
 Wittenmark, *Adaptive Control*, 2nd ed. 1995, sec. 2.2), per axis, on normalised regressors
@@ -43,9 +43,10 @@ the action limit), and ``theta = [dl_i v_c, dq_i v_c^2]`` in newtons:
     k = P phi / (lambda + phi^T P phi),   theta += k e_i,   P = (P - k phi^T P) / lambda,
 
 ``lambda = 1 - dt / adaptation_time_constant`` (default 5 s). Which part explains the innovation is
-decided by the motion, the only information that separates the two: an axis moving at
-``|nu_i| >= 0.05 v_c,i`` updates its damping and leaves its constant alone; a slow axis updates its
-constant (the filter above) and leaves its damping alone, but only while its command holds steady
+decided by the vehicle's own motion over the ground (the measured twist, not the relative one), the only
+information that separates the two: an axis moving at ``|nu_i| >= 0.05 v_c,i`` updates its damping and
+leaves its constant alone; a slow axis updates its constant (the filter above; on the horizontal
+axes the current, below) and leaves its damping alone, but only while its command holds steady
 (it changed by at most 0.2 x the limit since the last command: the thrusters' lag, which the model
 lacks, makes the innovation of a step in the command look like a missing force). At hold therefore
 nothing but the constant moves: the measurement noise never reaches the damping (its regression on
@@ -64,16 +65,31 @@ environment kernel inside the CUDA graph; nothing is allocated per command.
 :attr:`~warp_mppi.control.MPPIController.model_correction` reads it, the recorder logs it
 (``plots/model_correction``) and the ROS 2 status carries it.
 
-Limitation (why it is off by default): an unknown water current is, to a vehicle that moves through
-it, a force that changes with its velocity, and the split above gives it to the damping of the
-moving axes instead of the constant (a vehicle that never holds still never learns the current as a
-constant). In the robustness suite's current condition 2 of 20 runs (seeds 6 and 8) then graze a
-cylinder (hull 0.04 and 0.10 m inside), against none with the constant alone. Estimating the current
-itself (the model takes one) is the way out; until then, turn the correction on where the water is
-still or the current is known to the model (``set_current``).
+**Current** (with the damping correction). An unknown water current is, to a vehicle that moves
+through it, a force that changes with its velocity: learnt as a constant wrench, it is wrong as soon
+as the vehicle moves, and the damping of the moving axes then learns the rest (the estimator before
+the current estimate let 2 of 20 runs of the robustness suite's current condition graze a cylinder).
+So on the horizontal body axes (surge, sway) the still vehicle's innovation is taken for a current
+``b`` (its body components; the estimate is a horizontal world-frame current ``c``, added to the known
+one in every rollout and in the prediction above: a current in the water column is horizontal, a
+vertical force is buoyancy or a payload, which the constant keeps). It is filtered like the constant,
+in the force the current exerts on a still vehicle, ``F_i = g_i(b_i) = d_lin b_i + d_quad |b_i| b_i``
+(the corrected model's diagonals):
+
+    r = g_i'(max(|nu_i|, gate_i)) / g_i'(max(|b_i|, gate_i)),   k = p_c r / (1 + p_c r^2),
+    F_i += k e_i  (clipped to the bound),   b_i = g_i^-1(F_i) = 2 F_i / (d_lin + sqrt(d_lin^2 + 4 d_quad |F_i|)),
+    c = horizontal part of R(q_k) b,
+
+a Gauss-Newton step on the model's own drag, whose slope in F is r (1 for a vehicle still over the
+ground: ``nu = -b``); with r = 1 the gain is alpha, the constant filter's. What a still vehicle feels is
+thus the current, what changes as it moves is the damping. A horizontal force that is no current (a
+tether's pull) is taken for one too: right at hold, wrong by the drag's change with speed in a transit,
+which the damping correction then takes in part. :attr:`~warp_mppi.control.MPPIController.current_estimate`
+reads it.
 
 The same kernel writes the holding wrench ``-(g_rest(q_k) + [R^T f; m])``: what keeps the model still
-at the measured attitude against its restoring force and the estimated disturbance. With
+at the measured attitude against its restoring force and the estimated disturbance (with the damping
+correction: the corrected model's whole load on a still vehicle, the drag of its current included). With
 ``MPPIConfig(tail="hover")`` the step appended to the plan after the shift starts there instead of at
 zero: without it a heavy model's appended steps mean "sink", and the few updates each step gets
 before it is applied leave a steady offset.
@@ -146,4 +162,5 @@ def observer(*, enabled: bool, time_constant: float, bound: np.ndarray, action_s
     p_constant = alpha / (1.0 - alpha) if 0.0 < alpha < 1.0 else 1.0
     o.steady = STEADY_COMMAND
     o.prior = wp.vec2(DAMPING_PRIOR[0] * p_constant, DAMPING_PRIOR[1] * p_constant)
+    o.current_gain = p_constant
     return o

@@ -121,11 +121,12 @@ class MPPIConfig:
         disturbance_bound: |d_i| limit (6: world force N, body moment N m, > 0); None = the action limits.
         adapt_damping: with ``estimate_disturbance``, also learn a per-axis correction of the model's
             linear and quadratic damping online (recursive least squares with forgetting, bounded so
-            that the damping stays dissipative; :mod:`warp_mppi.control.estimator`); every rollout
-            then uses the corrected model at its own velocities. Off by default: it removes the
+            that the damping stays dissipative) and, from what a still vehicle feels horizontally,
+            the water current (:mod:`warp_mppi.control.estimator`); every rollout then uses the
+            corrected model and current at its own velocities. Off by default: it removes the
             overshoot of a plant with more drag than the model (RexROV2, damping x 2: 0.303 -> 0.009
-            m), but a moving vehicle takes an unknown current for drag (robustness suite, current:
-            20/20 -> 18/20); docs/results.md "Model mismatch".
+            m) but overshoots one with less (x 0.5: 0.002 -> 0.050 m), where the constant-only
+            estimate's "headwind" happens to brake; docs/results.md "Model mismatch".
         adaptation_time_constant: memory (s, >= dt) of the damping correction: forgetting factor
             lambda = 1 - dt / adaptation_time_constant per command in which the axis moves.
         collision_body: "point": the reference point, inflated by ``vehicle_radius``, as the paper;
@@ -836,7 +837,9 @@ class _MPPIBase:
                               self._launch_reduction(record=True))  # fmt: skip
         observe, reference, rollouts, reduction = self._recorded
         flags = (0,)  # the scalar kernel: one launch per slice whatever the currents
-        if self._lanes:  # the lanes kernel of each current_flag of the environments (on the host: the array's memory)
+        if self._lanes and self.config.adapt_damping:  # the estimated current lives on the device: both kernels
+            flags = (0, 1)
+        elif self._lanes:  # the lanes kernel of each current_flag of the environments (on the host: the array's memory)
             has = self._current.view.any(axis=1)
             flags = (0, 1) if has.any() and not has.all() else (int(has[0]),)
         slices = rollouts[flags]
@@ -901,6 +904,10 @@ class _MPPIBase:
         """(E, 2, 6) damping corrections (linear, quadratic) from the device."""
         c = self._correction.numpy()
         return np.stack([np.asarray(c["linear"], dtype=np.float64), np.asarray(c["quadratic"], dtype=np.float64)], axis=1)
+
+    def _current_estimates(self) -> np.ndarray:
+        """(E, 3) estimated currents (world, m/s) from the device."""
+        return np.asarray(self._correction.numpy()["current"], dtype=np.float64).reshape(self.n_envs, 3)
 
     @staticmethod
     def _weights_of(w: np.ndarray) -> np.ndarray:
@@ -1008,8 +1015,14 @@ class _EnvAccess:
         """(2, 6) the damping correction learnt online (``adapt_damping``), added to the diagonals of
         the model's damping in every rollout: row 0 linear (N/(m/s), N m/(rad/s)), row 1 quadratic
         (N/(m/s)^2, N m/(rad/s)^2), per axis x, y, z, roll, pitch, yaw. Zeros without adaptation.
-        The constant part of the estimate is :attr:`disturbance`."""
+        The constant part of the estimate is :attr:`disturbance`, the current :attr:`current_estimate`."""
         return self._engine._model_corrections()[self._index]
+
+    @property
+    def current_estimate(self) -> np.ndarray:
+        """(3,) the world-frame water current (m/s, horizontal) learnt online (``adapt_damping``), added
+        to :attr:`current` (the known one) in every rollout. Zeros without adaptation."""
+        return self._engine._current_estimates()[self._index]
 
     # -- inspection ------------------------------------------------------------------------------
 
@@ -1376,6 +1389,11 @@ class MPPIBatch(_MPPIBase):
     def model_correction(self) -> np.ndarray:
         """(E, 2, 6) damping corrections learnt online (see :attr:`MPPIController.model_correction`)."""
         return self._model_corrections()
+
+    @property
+    def current_estimate(self) -> np.ndarray:
+        """(E, 3) currents learnt online (see :attr:`MPPIController.current_estimate`)."""
+        return self._current_estimates()
 
     def reset(self, envs=None) -> None:
         """Zero the plans of ``envs`` (None: all), restart their seeds and statistics; with

@@ -29,6 +29,7 @@ __all__ = [
     "Sphere",
     "disturbance_of",
     "model_correction_of",
+    "current_estimate_of",
     "get_scenario",
     "load_obstacles",
     "load_vehicle",
@@ -79,6 +80,17 @@ def model_correction_of(controller) -> np.ndarray:
         return np.asarray(c, dtype=np.float64).reshape(12)
     except (TypeError, ValueError):
         return np.full(12, np.nan)
+
+
+def current_estimate_of(controller) -> np.ndarray:
+    """The controller's estimated current (2,): world x, y (m/s), NaN where it has none."""
+    c = getattr(controller, "current_estimate", None)
+    if c is None:
+        return np.full(2, np.nan)
+    try:
+        return np.asarray(c, dtype=np.float64).reshape(3)[:2]
+    except (TypeError, ValueError):
+        return np.full(2, np.nan)
 
 
 def disturbance_of(controller) -> np.ndarray:

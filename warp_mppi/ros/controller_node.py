@@ -29,8 +29,8 @@ from . import guard
 from . import messages as msgs
 from . import params as prm
 from ._lib import (
-    MPPIController, ReferencePath, disturbance_of, load_obstacles, load_vehicle, make_config, make_goal,
-    model_correction_of, preset_names,
+    MPPIController, ReferencePath, current_estimate_of, disturbance_of, load_obstacles, load_vehicle, make_config,
+    make_goal, model_correction_of, preset_names,
 )
 
 ODOMETRY_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)  # matches reliable and best effort
@@ -264,7 +264,8 @@ class ControllerNode(guard.Warnings, prm.ParameterNode):
         age = (now - self._last_valid_ns) / 1e9 if self._last_valid_ns is not None else np.inf
         dist = float(np.linalg.norm(x[:3] - self.controller.goal[:3])) if (x is not None and self._has_goal) else np.nan
         values = [self.mode, ess, min_cost, mean_cost, compute_ms, latency_ms, age, *disturbance_of(self.controller),
-                  dist, self.callback_errors, self.refused_messages, *model_correction_of(self.controller)]  # fmt: skip
+                  dist, self.callback_errors, self.refused_messages, *model_correction_of(self.controller),
+                  *current_estimate_of(self.controller)]  # fmt: skip
         m = Float64MultiArray()
         m.layout.dim.append(MultiArrayDimension(label=",".join(msgs.STATUS_FIELDS), size=len(values), stride=len(values)))
         m.data = [float(v) for v in values]

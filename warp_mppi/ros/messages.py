@@ -26,6 +26,7 @@ STATUS_FIELDS = (
     "disturbance_fx", "disturbance_fy", "disturbance_fz", "disturbance_mx", "disturbance_my", "disturbance_mz",
     "goal_distance_m", "callback_errors", "refused_messages",
     *(f"damping_{kind}_{axis}" for kind in ("linear", "quadratic") for axis in ("x", "y", "z", "roll", "pitch", "yaw")),
+    "current_x", "current_y",
 )  # fmt: skip
 MODE_IDLE, MODE_ACTIVE, MODE_STALE, MODE_INVALID = 0.0, 1.0, 2.0, 3.0
 
