@@ -1,5 +1,5 @@
 """What the online model estimate costs per command: no estimate, the constant wrench alone (the
-default) and the damping correction beside it (``adapt_damping=True``), with the CPU lanes and
+default) and the damping and current corrections beside it (``adapt_damping=True``), with the CPU lanes and
 scalar rollouts (or CUDA). The measured states move at 0.5 m/s, so that the damping update runs on
 every command. The configurations are timed round robin in one run: compare the rows as ratios.
 
@@ -32,7 +32,7 @@ def main():
         cfg = base if r == "cuda" else base.replace(cpu_rollout=r)
         cases += [(f"{r}: no estimate", cfg.replace(estimate_disturbance=False)),
                   (f"{r}: constant wrench only (default)", cfg),
-                  (f"{r}: damping correction + constant (adapt_damping)", cfg.replace(adapt_damping=True))]  # fmt: skip
+                  (f"{r}: damping + current + constant (adapt_damping)", cfg.replace(adapt_damping=True))]  # fmt: skip
     goal = make_goal([10.0, 0.0, -50.0])
     calls = []
     for _, cfg in cases:
