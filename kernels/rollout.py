@@ -4,8 +4,10 @@ import warp as wp
 
 from .costs import CostWeights, Obstacle, collision_depth, stage_cost, terminal_cost
 from .dynamics import (
-    ModelCorrection, VehicleModel, corrected_model, current_flag, integrate, model_current, state_position, vec13,
-)
+    ModelCorrection, VehicleModel, corrected_model, current_flag, integrate, model_current, state_position,
+    state_quat, vec13,
+)  # fmt: skip
+from .terrain import World, altitude_cost, altitude_goal, body_world_depth
 
 # CUDA only (Warp ignores it for CPU builds): approximate division, square root and logarithm. The
 # rollout of K = 2000 samples is latency-bound on a GPU; this takes a command from 0.131 to 0.097 ms on
@@ -103,7 +105,8 @@ def sample_step(
     Shared by :func:`rollout_kernel` and the CPU lanes driver (kernels/rollout_lanes.py), which passes
     ``method`` (``sampling.method``) and ``has_current`` (:func:`~kernels.dynamics.current_flag` of
     ``current``) as constants, so that one integrator and one current branch are inlined into its
-    vectorised lane loop."""
+    vectorised lane loop. The altitude rule's change of the stage cost is added after it
+    (:func:`~kernels.terrain.altitude_cost`)."""
     tau = wp.cw_mul(clip_action(u_mean + eps), sampling.action_scale)
     y = integrate(model, x, tau, current, disturbance, sampling.dt, method, has_current)
     c = stage_cost(y, goal, weights) + wp.dot(wp.cw_mul(sampling.control_weight, u_mean), eps)
@@ -120,7 +123,9 @@ class RolloutInputs:
     (world force N, body moment N m), ``correction[e]`` (the damping and current corrections the
     estimator learnt, added to the model's, :func:`~kernels.dynamics.corrected_model` and
     :func:`~kernels.dynamics.model_current`) and the first ``obstacle_count[e]`` obstacles of
-    ``obstacles[e, :]``; the model and the ``body`` spheres are shared. Outputs: costs[e, k],
+    ``obstacles[e, :]``, the ``altitude[e]`` (m above the seafloor, NaN: none) its reference asks
+    for; the model, the ``body`` spheres and the ``world`` (seafloor and distance grids,
+    kernels/terrain.py) are shared. Outputs: costs[e, k],
     noise[e, :, k], collided[e, k], escape[e, k] and, if ``store_positions``, positions[e, k, 0..T]."""
 
     model: VehicleModel
@@ -142,6 +147,8 @@ class RolloutInputs:
     collided: wp.array2d(dtype=int)
     escape: wp.array2d(dtype=float)
     positions: wp.array3d(dtype=wp.vec3)
+    world: World
+    altitude: wp.array(dtype=float)
 
 
 @wp.kernel
@@ -153,8 +160,8 @@ def rollout_kernel(args: RolloutInputs, sample_offset: int):
 
     E environments of K samples each (see :class:`RolloutInputs`): thread i handles the flat sample
     index i + ``sample_offset`` = e K + k (several launches may split the E K samples). A sample stops
-    at its first collision of a body sphere with an obstacle; its noise is zero after the collision
-    and its positions are held at the collision point.
+    at its first collision of a body sphere with an obstacle, the seafloor or a distance grid; its
+    noise is zero after the collision and its positions are held at the collision point.
     """
     i = wp.tid() + sample_offset
     n = args.costs.shape[1]
@@ -171,6 +178,8 @@ def rollout_kernel(args: RolloutInputs, sample_offset: int):
     has_c = current_flag(c)
     env_obstacles = args.obstacles[e]
     n_obstacles = args.obstacle_count[e]
+    altitude = args.altitude[e]
+    follow = args.world.has_seafloor
     total = float(0.0)
     hit = int(0)
     esc = float(0.0)
@@ -185,7 +194,12 @@ def rollout_kernel(args: RolloutInputs, sample_offset: int):
         if args.store_positions != 0:
             args.positions[e, k, t + 1] = p
         total += step_cost
-        depth = collision_depth(env_obstacles, n_obstacles, args.body, x)
+        if follow != 0:
+            total += altitude_cost(args.world, w.stage_position[2], x, g, altitude)
+        depth = wp.max(
+            collision_depth(env_obstacles, n_obstacles, args.body, x),
+            body_world_depth(args.world, args.body, p, state_quat(x)),
+        )
         if depth >= 0.0:
             hit = 1
             esc = ESCAPE_STEP * float(horizon - t) + depth
@@ -196,7 +210,10 @@ def rollout_kernel(args: RolloutInputs, sample_offset: int):
                     args.positions[e, k, r] = p
             break
     if hit == 0:
-        total += terminal_cost(x, args.reference[e, horizon - 1], w)
+        g_end = args.reference[e, horizon - 1]
+        if follow != 0:
+            g_end = altitude_goal(args.world, g_end, state_position(x), altitude)
+        total += terminal_cost(x, g_end, w)
         if not wp.isfinite(total):  # overflow: the worst escape cost
             esc = ESCAPE_STEP * float(horizon + 1)
     else:

@@ -38,6 +38,7 @@ import warp as wp
 from .costs import obstacle_distance, sphere_center, terminal_cost
 from .dynamics import corrected_model, current_flag, model_current, state_position, state_quat, vec13
 from .rollout import ESCAPE_STEP, RolloutInputs, sample_noise, sample_step
+from .terrain import altitude_cost, altitude_goal, grid_distance, in_grid, seafloor_distance
 
 LANES = 16  # samples per thread: a multiple of the vector width (8 floats in ymm, 16 in zmm)
 
@@ -55,18 +56,19 @@ def groups(samples: int, lanes: int = LANES) -> int:
     return (samples + lanes - 1) // lanes
 
 
-def rollout_lanes_kernel(method: int, diagonal: int, damping_diagonal: int, has_current: int) -> wp.Kernel:
+def rollout_lanes_kernel(method: int, diagonal: int, damping_diagonal: int, has_current: int, follow: int = 0) -> wp.Kernel:
     """The lanes rollout kernel for integrator ``method``, a model with these ``diagonal`` and
-    ``damping_diagonal`` flags and the environments whose current_flag is ``has_current`` (built on
-    first use)."""
-    key = (int(method), int(diagonal != 0), int(damping_diagonal != 0), int(has_current != 0))
+    ``damping_diagonal`` flags and the environments whose current_flag is ``has_current``, with
+    ``follow``: the altitude rule of the reference (the world has a seafloor; built on first use)."""
+    key = (int(method), int(diagonal != 0), int(damping_diagonal != 0), int(has_current != 0), int(follow != 0))
     if key not in _kernels:
         _kernels[key] = make_kernel(*key)
     return _kernels[key]
 
 
 def make_kernel(
-    method: int, diagonal: int, damping_diagonal: int, has_current: int, lanes: int = LANES, extra_cpu_flags: str = ""
+    method: int, diagonal: int, damping_diagonal: int, has_current: int, follow: int = 0, lanes: int = LANES,
+    extra_cpu_flags: str = "",
 ):
     """A new lanes kernel in a Warp module of its own; ``extra_cpu_flags`` are appended to Warp's CPU
     compiler flags (tests/test_lanes.py asks for LLVM's vectoriser remarks).
@@ -76,7 +78,8 @@ def make_kernel(
     handles group g = i + group_offset of the E ceil(K / lanes) groups, environment e = g // ceil(K / lanes),
     samples k = lanes (g - e ceil(K / lanes)) + l, l < lanes, k < K, if current_flag(current[e]) is
     ``has_current`` (nothing otherwise). ``model`` and the samplings must have the flags and integrator
-    the kernel was made for.
+    the kernel was made for; ``follow`` only with a world that has a seafloor (the altitude rule,
+    :func:`~kernels.terrain.altitude_goal`, with each environment's ``altitude``).
     """
     LANES = lanes  # noqa: N806 (a constant of the kernel)
     lane_states = wp.types.matrix(shape=(13, LANES), dtype=float)
@@ -112,6 +115,9 @@ def make_kernel(
         d = args.disturbance[e]
         env_obstacles = args.obstacles[e]
         n_obstacles = args.obstacle_count[e]
+        world = args.world
+        altitude = args.altitude[e]
+        check_world = world.has_seafloor != 0 or world.grid_count > 0
         body = args.body
         store_positions = args.store_positions
         positions = args.positions
@@ -147,6 +153,14 @@ def make_kernel(
                 for i in range(6):
                     E[i, l] = eps[i]
                 total[l] = wp.where(live, total[l] + cost, total[l])
+            if follow != 0:  # the altitude rule's change of the stage cost (its own loop: the step's stays vectorised)
+                for l in range(LANES):
+                    xl = vec13(
+                        X[0, l], X[1, l], X[2, l], X[3, l], X[4, l], X[5, l], X[6, l],
+                        X[7, l], X[8, l], X[9, l], X[10, l], X[11, l], X[12, l],
+                    )  # fmt: skip
+                    extra = altitude_cost(world, w.stage_position[2], xl, g, altitude)
+                    total[l] = wp.where(hit[l] == LIVE, total[l] + extra, total[l])
             # outputs: the noise of lanes live at the step's start (zero after a collision), positions
             # (held after a collision)
             for l in range(LANES):
@@ -157,8 +171,10 @@ def make_kernel(
                 if store_positions != 0 and hit[l] != INACTIVE:
                     positions[e, base + l, t + 1] = wp.vec3(X[0, l], X[1, l], X[2, l])
             # collisions: collision_depth's overlap, sphere by sphere, then obstacle by obstacle
-            # (vectorised over lanes); a hit at step t costs escape = ESCAPE_STEP (T - t) + overlap
-            if n_obstacles > 0:
+            # (vectorised over lanes), then the world (kernels/terrain.py world_depth): the seafloor
+            # unless every lane's sphere is above its highest point, each distance grid only if a lane's
+            # sphere centre is inside its box; a hit at step t costs escape = ESCAPE_STEP (T - t) + overlap
+            if n_obstacles > 0 or check_world:
                 for l in range(LANES):
                     depth[l] = -wp.inf
                 for b in range(body.shape[0]):
@@ -177,6 +193,24 @@ def make_kernel(
                         for l in range(LANES):
                             dist = obstacle_distance(ob, wp.vec3(C[0, l], C[1, l], C[2, l]))
                             depth[l] = wp.max(depth[l], sphere[3] - dist)
+                    if world.has_seafloor != 0:
+                        low = float(wp.inf)
+                        for l in range(LANES):
+                            low = wp.min(low, C[2, l])
+                        if low - sphere[3] <= world.top:
+                            for l in range(LANES):
+                                dist = seafloor_distance(world, wp.vec3(C[0, l], C[1, l], C[2, l]))
+                                depth[l] = wp.max(depth[l], sphere[3] - dist)
+                    for j in range(world.grid_count):
+                        grid = world.grids[j]
+                        inside = int(0)
+                        for l in range(LANES):
+                            inside = wp.max(inside, int(in_grid(grid, wp.vec3(C[0, l], C[1, l], C[2, l]))))
+                        if inside != 0:
+                            for l in range(LANES):
+                                p = wp.vec3(C[0, l], C[1, l], C[2, l])
+                                dist = grid_distance(world, grid, p)
+                                depth[l] = wp.where(in_grid(grid, p), wp.max(depth[l], sphere[3] - dist), depth[l])
                 step_escape = ESCAPE_STEP * float(horizon - t)
                 for l in range(LANES):
                     now = hit[l] == LIVE and depth[l] >= 0.0
@@ -191,7 +225,10 @@ def make_kernel(
                 )  # fmt: skip
                 cost = wp.inf
                 if hit[l] == LIVE:
-                    cost = total[l] + terminal_cost(xl, args.reference[e, horizon - 1], w)
+                    g_end = args.reference[e, horizon - 1]
+                    if follow != 0:
+                        g_end = altitude_goal(world, g_end, wp.vec3(xl[0], xl[1], xl[2]), altitude)
+                    cost = total[l] + terminal_cost(xl, g_end, w)
                     if not wp.isfinite(cost):  # overflow: the worst escape cost
                         esc[l] = ESCAPE_STEP * float(horizon + 1)
                 args.costs[e, k] = cost

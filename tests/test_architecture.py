@@ -29,7 +29,7 @@ LAYERS = [
     {"checks", "state", "frames", "vehicles", "files"},
     {"kernels"},
     {"devices", "model"},
-    {"obstacles", "reference"},
+    {"obstacles", "reference", "terrain", "structures"},
     {"sim"},
     {"control"},
     {"record"},

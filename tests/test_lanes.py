@@ -166,8 +166,9 @@ PACKED = re.compile(r"\sv(add|sub|mul|div|sqrt|min|max|fn?m(add|sub)\d+)ps\s.*%[
 SCALAR = re.compile(r"\sv(add|sub|mul|div|sqrt|min|max|fn?m(add|sub)\d+)ss\s")
 
 
-def _kernel(method=dynamics.RK2, diagonal=1, damping_diagonal=1, has_current=0, flags=""):
-    return rollout_lanes.make_kernel(int(method), diagonal, damping_diagonal, has_current, rollout_lanes.LANES, flags)
+def _kernel(method=dynamics.RK2, diagonal=1, damping_diagonal=1, has_current=0, flags="", follow=0):
+    return rollout_lanes.make_kernel(int(method), diagonal, damping_diagonal, has_current, follow,
+                                     lanes=rollout_lanes.LANES, extra_cpu_flags=flags)  # fmt: skip
 
 
 def _compile(kernel, out_dir):
@@ -214,14 +215,16 @@ def test_lanes_module_is_built_at_o2():
     assert rollout_lanes.MODULE_OPTIONS["optimization_level"] == 2
 
 
-@pytest.mark.parametrize("method, diagonal, has_current", [(dynamics.RK2, 1, 0), (dynamics.RK4, 1, 1), (dynamics.RK2, 0, 1)])
-def test_lanes_loops_are_vectorised(tmp_path, capfd, method, diagonal, has_current):
+@pytest.mark.parametrize("method, diagonal, has_current, follow",
+                         [(dynamics.RK2, 1, 0, 0), (dynamics.RK4, 1, 1, 0), (dynamics.RK2, 0, 1, 0), (dynamics.RK2, 1, 1, 1)])
+def test_lanes_loops_are_vectorised(tmp_path, capfd, method, diagonal, has_current, follow):
     """LLVM's remarks (-Rpass=loop-vectorize, -Rpass-missed=loop-vectorize) name the loops it did and did
     not vectorise: the step (noise, action, integration, cost), sphere-centre and collision lane loops
-    must be among the first and not among the second: for the default kernel, the largest (RK4 with
-    the current terms) and the coupled model with a current."""
+    (obstacles, seafloor, distance grids) must be among the first and not among the second: for the
+    default kernel, the largest (RK4 with the current terms), the coupled model with a current, and
+    the altitude rule (the seafloor under every sample in the step's loop)."""
     flags = "-Rpass=loop-vectorize -Rpass-missed=loop-vectorize"
-    kernel = _kernel(method, diagonal, diagonal, has_current, flags)
+    kernel = _kernel(method, diagonal, diagonal, has_current, flags, follow)
     capfd.readouterr()
     _compile(kernel, tmp_path)
     remarks = capfd.readouterr().err
@@ -241,7 +244,9 @@ def test_lanes_loops_are_vectorised(tmp_path, capfd, method, diagonal, has_curre
             spans.append((label + 1, end + 1))
         return sorted(set(spans))
 
-    for call, count in (("sample_step", 1), ("sphere_center", 1), ("obstacle_distance", 1)):
+    calls = [("sample_step", 1), ("sphere_center", 1), ("obstacle_distance", 1), ("seafloor_distance", 1),
+             ("grid_distance", 1)] + ([("altitude_cost", 1)] if follow else [])  # fmt: skip
+    for call, count in calls:
         spans = loops_of(call)
         assert len(spans) == count, (call, spans)
         for lo, hi in spans:

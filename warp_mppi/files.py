@@ -43,7 +43,7 @@ import threading
 import numpy as np
 
 from .vehicles.reading import (  # noqa: F401 - input files: re-exported here, the package's file module
-    INPUT_LIMITS, MAX_ALIASES, MAX_DEPTH, InputError, not_regular, parse_data, read_input,
+    INPUT_LIMITS, MAX_ALIASES, MAX_DEPTH, InputError, not_regular, parse_data, read_bytes, read_input,
 )  # fmt: skip
 
 try:

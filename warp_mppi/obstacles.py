@@ -230,12 +230,17 @@ def hull_clearance(obstacles, states, hull_points: np.ndarray) -> np.ndarray:
     x = np.asarray(states, dtype=np.float64)
     if not obstacles:
         return np.full(len(x), np.inf)
+    return np.min(clearance(obstacles, hull_points_world(x, hull_points)), axis=1)
+
+
+def hull_points_world(states, hull_points: np.ndarray) -> np.ndarray:
+    """(N, P, 3) world positions (m) of the body points ``hull_points`` (P, 3) for states (N, 13)."""
+    x = np.asarray(states, dtype=np.float64)
     q = x[:, 3:7] / np.linalg.norm(x[:, 3:7], axis=1, keepdims=True)
     qv, w = q[:, None, :3], q[:, None, 3:]
     p = np.broadcast_to(hull_points, (len(x), *hull_points.shape))
     t = 2.0 * np.cross(qv, p)  # rotate body points by q: p + w t + qv x t
-    world = x[:, None, :3] + p + w * t + np.cross(qv, t)
-    return np.min(clearance(obstacles, world), axis=1)
+    return x[:, None, :3] + p + w * t + np.cross(qv, t)
 
 
 def clearance(obstacles, points) -> np.ndarray:

@@ -52,6 +52,8 @@ from ..obstacles import check_obstacles, clearance
 from ..obstacles import pack as pack_obstacles
 from ..reference import Path, Trajectory, end_state
 from ..state import rotation_matrix
+from ..structures import MeshObstacle
+from ..terrain import WorldBuffers, check_altitudes, check_seafloor
 from ..vehicles import Vehicle
 from .estimator import observer
 
@@ -490,10 +492,11 @@ class _MPPIBase:
     E = 1, and :class:`MPPIBatch`): every per-environment device array has a leading dimension E."""
 
     def _setup(self, config: MPPIConfig, vehicle: Vehicle, goals: np.ndarray, obstacles: list, *, current,
-               seeds, temperature, noise_std, state_weights, terminal_weights, smoothing) -> None:  # fmt: skip
+               seeds, temperature, noise_std, state_weights, terminal_weights, smoothing, seafloor=None,
+               altitude=None) -> None:  # fmt: skip
         """Validate the shared and per-environment parameters and allocate everything (``goals`` (E, 13),
-        ``obstacles`` one sequence of shapes per environment); per-environment parameters are None or
-        arrays with a leading E."""
+        ``obstacles`` one sequence of shapes per environment, the shared ``seafloor``, ``altitude`` None
+        or (E,) with NaN for none); per-environment parameters are None or arrays with a leading E."""
         if not isinstance(config, MPPIConfig):
             raise TypeError(f"config must be an MPPIConfig, got {type(config).__name__}")
         if not isinstance(vehicle, Vehicle):
@@ -502,6 +505,8 @@ class _MPPIBase:
         self.vehicle = vehicle
         self.n_envs = E = len(goals)
         self.device = dev = resolve_device(cfg.device)
+        self.seafloor = check_seafloor(seafloor)
+        altitudes = check_altitudes(altitude, E, self.seafloor)
         self._model = pack_vehicle(vehicle)
         K, T = cfg.samples, cfg.horizon
         if dev.is_cuda and T + 1 > 1024:
@@ -604,6 +609,9 @@ class _MPPIBase:
             self._previous_valid = wp.zeros(E, dtype=int)
             self._obstacles = wp.zeros((E, cfg.max_obstacles), dtype=kcosts.Obstacle)
             self._obstacle_count = wp.zeros(E, dtype=int)
+            self._meshes = self._mesh_obstacles(obstacles, body)
+            self._world = WorldBuffers(self.seafloor, dev, [m.grid for m in self._meshes])
+            self._altitude = _Rows(E, float, 1, dev)
             self._body = wp.array(body.astype(np.float32), dtype=wp.vec4)
             self._weights = wp.array(weights, dtype=kcosts.CostWeights)
             self._sampling = wp.array(samplings, dtype=rollout.Sampling)
@@ -629,8 +637,9 @@ class _MPPIBase:
         # E ceil(K / LANES) groups.
         self._lanes = not dev.is_cuda and cfg.cpu_rollout == "lanes"
         self._lanes_key = (method, self._model.diagonal, self._model.damping_diagonal)
+        follow = int(self.seafloor is not None)  # the altitude rule (a NaN altitude keeps the reference's depth)
         if self._lanes:  # one per current_flag
-            self._lanes_kernels = [rollout_lanes.rollout_lanes_kernel(*self._lanes_key, f) for f in (0, 1)]
+            self._lanes_kernels = [rollout_lanes.rollout_lanes_kernel(*self._lanes_key, f, follow) for f in (0, 1)]
         units = E * rollout_lanes.groups(K) if self._lanes else E * K
         threads = cfg.threads if cfg.threads is not None else max(1, min(os.cpu_count() or 1, E * K // 500, 8))
         bounds = np.linspace(0, units, (1 if dev.is_cuda else min(threads, units)) + 1).astype(int)
@@ -651,6 +660,8 @@ class _MPPIBase:
             self._write_obstacles(e, obstacles[e])
         if current is not None:
             self._current.write(everyone, current)
+        self._altitudes = altitudes
+        self._altitude.write(everyone, altitudes[:, None])
         args = self._rollout_args = rollout.RolloutInputs()
         args.model, args.weights, args.sampling, args.x0 = self._model, self._weights, self._sampling, self._x0
         args.reference, args.plan, args.seed, args.current = self._reference, self._plan, self._seed, self._current.array
@@ -659,6 +670,7 @@ class _MPPIBase:
         args.body, args.store_positions = self._body, int(cfg.store_rollouts)
         args.costs, args.noise, args.collided = self._costs, self._noise, self._collided
         args.escape, args.positions = self._escape, self._positions
+        args.world, args.altitude = self._world.world, self._altitude.array
         self._recorded = None  # the CPU launches, recorded by the first command
         # Load (compile) every kernel once with a complete command, then start from a clean state;
         # on CUDA the same launches are then captured as one graph that command() replays.
@@ -713,12 +725,37 @@ class _MPPIBase:
         for name, value in values.items():
             self._track_rows[name].write(rows, np.full((len(rows), 1), value))
 
+    def _mesh_obstacles(self, obstacles: list, body: np.ndarray) -> tuple:
+        """The mesh obstacles, the same for every environment (their grids are shared), each grid
+        padded by at least the largest collision sphere (with its margin)."""
+        per_env = [tuple(o for o in check_obstacles(items) if isinstance(o, MeshObstacle)) for items in obstacles]
+        meshes = per_env[0]
+        for e, m in enumerate(per_env):
+            if len(m) != len(meshes) or any(a is not b for a, b in zip(m, meshes)):
+                raise ValueError(f"obstacles of environment {e}: every environment must have the same mesh obstacles "
+                                 "(their distance grids are shared); give analytic shapes per environment")  # fmt: skip
+        reach = float(np.max(body[:, 3]))
+        for m in meshes:
+            if m.grid.padding < reach:
+                raise ValueError(f"{m.source}: its distance grid is padded by {m.grid.padding:.3g} m, less than the largest "
+                                 f"collision sphere with its margin ({reach:.3g} m); bake it with padding >= {reach:.3g}")  # fmt: skip
+        return meshes
+
     def _write_obstacles(self, env: int, obstacles) -> None:
         items = check_obstacles(obstacles)
-        wp.copy(self._obstacles[env], pack_obstacles(items, self.config.max_obstacles))
-        wp.copy(self._obstacle_count, wp.array([len(items)], dtype=int, device="cpu"), dest_offset=env, count=1)
+        meshes = tuple(o for o in items if isinstance(o, MeshObstacle))
+        if len(meshes) != len(self._meshes) or any(a is not b for a, b in zip(meshes, self._meshes)):
+            raise ValueError("mesh obstacles are fixed when the controller is built (their distance grids are on the "
+                             "device); set_obstacles may change the analytic shapes only")  # fmt: skip
+        shapes = tuple(o for o in items if not isinstance(o, MeshObstacle))
+        wp.copy(self._obstacles[env], pack_obstacles(shapes, self.config.max_obstacles))
+        wp.copy(self._obstacle_count, wp.array([len(shapes)], dtype=int, device="cpu"), dest_offset=env, count=1)
         self._obstacle_items[env] = items
         self._check_goal_clear(env)
+
+    def _write_altitudes(self, rows: Sequence[int], altitudes: np.ndarray) -> None:
+        self._altitudes[rows] = altitudes
+        self._altitude.write(rows, altitudes[:, None])
 
     def _check_goal_clear(self, env: int) -> None:
         goal = self._goal_states[env]
@@ -988,6 +1025,17 @@ class _EnvAccess:
         """The obstacles (shapes) the rollouts avoid."""
         return self._engine._obstacle_items[self._index]
 
+    def set_altitude(self, altitude) -> None:
+        """Hold ``altitude`` (m above the seafloor, > 0) from the next command, or the reference's
+        depth (None); needs a seafloor."""
+        self._engine._write_altitudes([self._index], check_altitudes(altitude, 1, self._engine.seafloor))
+
+    @property
+    def altitude(self) -> float | None:
+        """The altitude (m) the reference holds above the seafloor, None for its own depth."""
+        a = float(self._engine._altitudes[self._index])
+        return a if np.isfinite(a) else None
+
     def set_current(self, current) -> None:
         """The world-frame water current (3,) in m/s that the prediction model assumes from the next command."""
         c = checks.current(current)
@@ -1103,6 +1151,11 @@ class MPPIController(_EnvAccess, _MPPIBase):
         goal: desired state (13,) [p (m); q xyzw; nu body (m/s, rad/s)].
         obstacles: sequence of :class:`~warp_mppi.obstacles.Shape` (at most ``config.max_obstacles``).
         current: world-frame current (3,) m/s known to the prediction model, or None.
+        seafloor: a :class:`~warp_mppi.terrain.Seafloor` every collision sphere of every rollout is
+            kept above (a sample that touches it collides), or None.
+        altitude: with a seafloor, the height (m, > 0) above it that replaces the depth of the
+            reference (goal, path or trajectory), evaluated per sample and step under the sampled
+            position (terrain following); None keeps the reference's depth.
 
     ``goal_in_obstacle`` tells (and a RuntimeWarning says) when the goal lies inside an obstacle.
     ``collision_spheres`` (n, 4: centre in body FLU, radius, m) is the body the rollouts check, each
@@ -1117,12 +1170,14 @@ class MPPIController(_EnvAccess, _MPPIBase):
     """
 
     @_locked  # one construction at a time (default device, first launches, graph capture)
-    def __init__(self, config: MPPIConfig, vehicle: Vehicle, goal, obstacles=(), *, current=None):
+    def __init__(self, config: MPPIConfig, vehicle: Vehicle, goal, obstacles=(), *, current=None, seafloor=None,
+                 altitude=None):  # fmt: skip
         self._engine, self._index = self, 0
         goal = checks.goal(goal)
         c = None if current is None else checks.current(current)[None]
         self._setup(config, vehicle, goal[None], [obstacles], current=c, seeds=None, temperature=None,
-                    noise_std=None, state_weights=None, terminal_weights=None, smoothing=None)  # fmt: skip
+                    noise_std=None, state_weights=None, terminal_weights=None, smoothing=None, seafloor=seafloor,
+                    altitude=altitude)  # fmt: skip
 
     def reset(self) -> None:
         """Zero the plan, restart the RNG at ``config.seed`` and clear the statistics; with
@@ -1209,6 +1264,9 @@ class MPPIBatch(_MPPIBase):
             ``state_weights`` is None, else 100 x the pose part of each row (as :class:`MPPIConfig`).
         smoothing: E entries of (window, order), "auto" or None, or None for ``config.smoothing``
             everywhere.
+        seafloor: a :class:`~warp_mppi.terrain.Seafloor` shared by every environment, or None.
+        altitude: with a seafloor, the height above it to hold (m, see :class:`MPPIController`): one
+            value for all, (E,) values with None or NaN for environments that keep their depth, or None.
 
     :meth:`from_configs` builds a batch from one :class:`MPPIConfig` per environment. Arrays from
     the inspection members have a leading E; :meth:`env` gives one environment as an
@@ -1217,7 +1275,8 @@ class MPPIBatch(_MPPIBase):
 
     @_locked  # one construction at a time (default device, first launches, graph capture)
     def __init__(self, config: MPPIConfig, vehicle: Vehicle, goals, obstacles=(), *, current=None, seeds=None,
-                 temperature=None, noise_std=None, state_weights=None, terminal_weights=None, smoothing=None):  # fmt: skip
+                 temperature=None, noise_std=None, state_weights=None, terminal_weights=None, smoothing=None,
+                 seafloor=None, altitude=None):  # fmt: skip
         g = self._goal_rows(goals)
         E = len(g)
         if _is_per_env(obstacles):
@@ -1229,11 +1288,11 @@ class MPPIBatch(_MPPIBase):
         c = None if current is None else self._rows_of("current", current, 3, E)
         self._setup(config, vehicle, g, obstacles, current=c, seeds=seeds, temperature=temperature,
                     noise_std=noise_std, state_weights=state_weights, terminal_weights=terminal_weights,
-                    smoothing=smoothing)  # fmt: skip
+                    smoothing=smoothing, seafloor=seafloor, altitude=altitude)  # fmt: skip
 
     @classmethod
     def from_configs(cls, configs: Sequence[MPPIConfig], vehicle: Vehicle, goals, obstacles=(), *,
-                     current=None) -> MPPIBatch:  # fmt: skip
+                     current=None, seafloor=None, altitude=None) -> MPPIBatch:  # fmt: skip
         """A batch with one :class:`MPPIConfig` per environment: they must agree in every field but
         :data:`PER_ENV_FIELDS` (seed, temperature, noise_std, state_weights, terminal_weights,
         smoothing); ValueError naming the first field that differs."""
@@ -1251,7 +1310,7 @@ class MPPIBatch(_MPPIBase):
                         f"configs[{i}].{f.name} = {getattr(c, f.name)!r} differs from configs[0].{f.name} = "
                         f"{getattr(first, f.name)!r}; a batch shares every field but {', '.join(PER_ENV_FIELDS)}"
                     )
-        return cls(first, vehicle, goals, obstacles, current=current,
+        return cls(first, vehicle, goals, obstacles, current=current, seafloor=seafloor, altitude=altitude,
                    seeds=[c.seed for c in configs], temperature=[c.temperature for c in configs],
                    noise_std=[default_noise_std(c, vehicle) for c in configs],
                    state_weights=[default_state_weights(c, vehicle) for c in configs],
@@ -1373,6 +1432,17 @@ class MPPIBatch(_MPPIBase):
     def current(self) -> np.ndarray:
         """(E, 3) world-frame currents (m/s) in the prediction model."""
         return self._current.read()
+
+    def set_altitude(self, altitudes, envs=None) -> None:
+        """Environments ``envs`` (None: all) hold ``altitudes`` (m above the seafloor: one value, or
+        one per environment, None for the reference's depth) from the next command."""
+        rows = self._envs(envs)
+        self._write_altitudes(rows, check_altitudes(altitudes, len(rows), self.seafloor))
+
+    @property
+    def altitudes(self) -> np.ndarray:
+        """(E,) altitudes (m) held above the seafloor, NaN where the reference keeps its depth."""
+        return self._altitudes.copy()
 
     def set_disturbance(self, wrenches, envs=None) -> None:
         """Generalised forces (n, 6) (world force N, body moment N m) of environments ``envs`` (None: all)."""

@@ -112,6 +112,10 @@ def _check_batch(scenarios: list, names: list, configs: list) -> None:
                 f"scenarios[{i}].vehicle = {scenarios[i].vehicle!r} differs from scenarios[{first}].vehicle = "
                 f"{scenarios[first].vehicle!r}; the MPPI environments of a batch share the prediction model"
             )
+        a, b = scenarios[i].seafloor, scenarios[first].seafloor
+        if a is not b and not (a is not None and b is not None and a.same_map(b)):
+            raise ValueError(f"scenarios[{i}].seafloor differs from scenarios[{first}].seafloor; the MPPI environments "
+                             "of a batch share one seafloor (run the others in another batch)")  # fmt: skip
         for f in dataclasses.fields(MPPIConfig):
             a, b = getattr(configs[i], f.name), getattr(configs[first], f.name)
             if f.name not in PER_ENV_FIELDS and a != b:
@@ -214,6 +218,7 @@ class _BatchRun:
             self.batch = MPPIBatch.from_configs(
                 [configs[i] for i in self.mppi], first.controller_vehicle(),
                 np.array([scenarios[i].waypoints[0] for i in self.mppi]), [scenarios[i].obstacles for i in self.mppi],
+                seafloor=first.seafloor, altitude=[scenarios[i].altitude for i in self.mppi],
             )  # fmt: skip
             for i in self.mppi:
                 set_mission(self.batch.env(self.slot[i]), scenarios[i])

@@ -3,6 +3,8 @@ the path and trajectory metrics (cross-track and reference errors, completion)."
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from .. import files
@@ -33,6 +35,7 @@ def compute_metrics(
     compute_ms: np.ndarray,
     *,
     hull_clearances: np.ndarray | None = None,
+    seafloor_altitudes: np.ndarray | None = None,
     threshold: float = 0.1,
     steady_window: float = 10.0,
 ) -> dict:
@@ -44,6 +47,8 @@ def compute_metrics(
         obstacle from the reference point (m, inf without obstacles); compute_ms: (N,) command times.
         hull_clearances: (N+1,) distance between the hull and the nearest obstacle (m); None: the
             vehicle is the reference point.
+        seafloor_altitudes: (N+1,) height (m) of the hull's lowest point above the seafloor under
+            it, or None without a seafloor.
         threshold: response-time threshold on |error| (m or rad); steady_window: seconds at the end
         over which the steady error is averaged.
 
@@ -53,7 +58,9 @@ def compute_metrics(
         goal until the error first comes back: the approach, not the hold), ``steady_error`` (mean |e| over the last ``steady_window`` s),
         ``rms_error``, ``final_error`` (position norm), ``energy`` (sum |f| dt, N s),
         ``min_clearance`` (reference point, m), ``min_hull_clearance`` (m), ``collisions`` (states in
-        which the hull touches an obstacle), ``point_collisions`` (the reference point inside one) and
+        which the hull touches an obstacle or the seafloor), ``min_altitude`` (m, the hull's lowest
+        point above the seafloor), ``seafloor_contacts`` (states in which the hull touches the
+        bottom; they count in ``collisions`` too), ``point_collisions`` (the reference point inside one) and
         compute-time percentiles. Values that do not exist (no obstacles, no commands) are None.
         Strict JSON (:func:`warp_mppi.files.strict`): every value is a finite float, an int, a bool
         or None, never NaN or infinity.
@@ -72,6 +79,7 @@ def compute_metrics(
         rms[axis] = float(np.sqrt(np.mean(e**2)))
     pct = np.percentile(compute_ms, [50, 95, 99]) if len(compute_ms) else [None] * 3
     hull = clearances if hull_clearances is None else hull_clearances
+    bottom = np.full(len(t), np.inf) if seafloor_altitudes is None else np.asarray(seafloor_altitudes, float)
     finite_or_none = lambda v: float(v) if np.isfinite(v) else None  # noqa: E731
     return files.strict({
         "response_time": response,
@@ -83,7 +91,9 @@ def compute_metrics(
         "energy": float(np.sum(np.abs(thrusts)) * dt),
         "min_clearance": finite_or_none(np.min(clearances)),
         "min_hull_clearance": finite_or_none(np.min(hull)),
-        "collisions": int(np.sum(hull <= 0.0)),
+        "collisions": int(np.sum((hull <= 0.0) | (bottom <= 0.0))),
+        "min_altitude": None if seafloor_altitudes is None else float(np.min(bottom)),
+        "seafloor_contacts": None if seafloor_altitudes is None else int(np.sum(bottom <= 0.0)),
         "point_collisions": int(np.sum(clearances <= 0.0)),
         "compute_ms": {k: None if v is None else float(v) for k, v in zip(("p50", "p95", "p99"), pct)},
     })  # fmt: skip
@@ -127,7 +137,8 @@ def reference_metrics(scenario, hull_length: float, t: np.ndarray, states: np.nd
     so every segment was traversed in order (the tracker never skips ahead); ``time_to_complete``
     (s, None if not). ``reference_rms_error`` (m, trajectories): position against the timed reference.
     ``position_rms_error`` (m): position against the final goal over the whole run, for goals
-    (station keeping); None with a path or trajectory.
+    (station keeping); None with a path or trajectory. With an ``altitude`` (terrain following) the
+    depth is the seabed's business: the path metrics are measured in the horizontal plane.
     """
     ref = scenario.reference
     goal = scenario.waypoints[-1][:3]
@@ -139,10 +150,14 @@ def reference_metrics(scenario, hull_length: float, t: np.ndarray, states: np.nd
     if ref is None:
         return out
     path = ref.as_path()
-    progress, cross = path.track(states[:, :3], path.window(hull_length))
+    positions = states[:, :3]
+    if scenario.altitude is not None:  # the depth follows the seabed: the cross-track error is horizontal
+        path = dataclasses.replace(path, points=path.points * [1.0, 1.0, 0.0])
+        positions = positions * [1.0, 1.0, 0.0]
+    progress, cross = path.track(positions, path.window(hull_length))
     counted = progress >= ACQUISITION * path.length
     end_reached = (progress >= path.length - scenario.switch_distance) & (
-        np.linalg.norm(states[:, :3] - path.polyline[-1], axis=1) < scenario.switch_distance
+        np.linalg.norm(positions - path.polyline[-1], axis=1) < scenario.switch_distance
     )
     if isinstance(ref, Trajectory):
         end_reached &= t >= ref.duration
@@ -159,3 +174,21 @@ def reference_metrics(scenario, hull_length: float, t: np.ndarray, states: np.nd
             out["along_track_speed_mean"] = float((progress[last] - progress[first]) / (t[last] - t[first]))
     return files.strict(out)
 
+
+
+def altitude_metrics(scenario, hull_length: float, states: np.ndarray) -> dict:
+    """``altitude_rms_error`` (m): the reference point's height above the seafloor against the
+    scenario's ``altitude``, over the states past the first 5 % of a path's length (all states for a
+    goal or a trajectory); None without an altitude."""
+    if scenario.altitude is None or scenario.seafloor is None:
+        return {"altitude_rms_error": None}
+    error = scenario.seafloor.altitude(states[:, :3]) - scenario.altitude
+    ref = scenario.reference
+    if ref is not None and not isinstance(ref, Trajectory):
+        path = ref.as_path()
+        path = dataclasses.replace(path, points=path.points * [1.0, 1.0, 0.0])
+        flat = states[:, :3] * [1.0, 1.0, 0.0]
+        counted = path.track(flat, path.window(hull_length))[0] >= ACQUISITION * path.length
+        if counted.any():
+            error = error[counted]
+    return files.strict({"altitude_rms_error": float(np.sqrt(np.mean(error**2)))})

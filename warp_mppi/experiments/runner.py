@@ -11,12 +11,12 @@ from .. import checks
 from ..control import PID, CascadePID, Controller, MPPIConfig, MPPIController, StepInfo
 from ..control.los import LineOfSight
 from ..control.pid import gains_for
-from ..obstacles import box_surface_points, clearance, hull_clearance
+from ..obstacles import box_surface_points, clearance, hull_clearance, hull_points_world
 from ..record import Recorder
 from ..reference import Path
 from ..sim import Simulator
 from ..state import axis_errors
-from .metrics import compute_metrics, reference_metrics
+from .metrics import altitude_metrics, compute_metrics, reference_metrics
 from .results import Result
 from .scenario import Scenario, get_scenario
 
@@ -36,7 +36,8 @@ def make_controller(name: str, scenario: Scenario, *, config: MPPIConfig | None 
     goal = scenario.waypoints[0]
     if name == "mppi":
         cfg = config or MPPIConfig(state_weights=scenario.state_weights, dt=scenario.control_period)
-        ctl = MPPIController(cfg, scenario.controller_vehicle(), goal, scenario.obstacles)
+        ctl = MPPIController(cfg, scenario.controller_vehicle(), goal, scenario.obstacles, seafloor=scenario.seafloor,
+                             altitude=scenario.altitude)  # fmt: skip
     else:
         plant = scenario.plant_vehicle()
         if name == "pid":
@@ -162,9 +163,15 @@ def make_result(scenario: Scenario, plant, controller_name: str, action_limits, 
     t = np.arange(steps + 1) * scenario.control_period
     errors = axis_errors(states, scenario.waypoints[-1])
     clear = clearance(scenario.obstacles, states[:, :3])
-    hull = hull_clearance(scenario.obstacles, states, box_surface_points(plant.hull.size, plant.hull.center))
-    metrics = compute_metrics(t, errors, thrusts, scenario.control_period, clear, compute_ms, hull_clearances=hull)
+    hull_points = box_surface_points(plant.hull.size, plant.hull.center)
+    hull = hull_clearance(scenario.obstacles, states, hull_points)
+    bottom = None
+    if scenario.seafloor is not None:
+        bottom = np.min(scenario.seafloor.altitude(hull_points_world(states, hull_points)), axis=1)
+    metrics = compute_metrics(t, errors, thrusts, scenario.control_period, clear, compute_ms, hull_clearances=hull,
+                              seafloor_altitudes=bottom)  # fmt: skip
     metrics.update(reference_metrics(scenario, float(plant.hull.size[0]), t, states))
+    metrics.update(altitude_metrics(scenario, float(plant.hull.size[0]), states))
     metrics["invalid_measurements"] = invalid
     metrics["infeasible_steps"] = infeasible
     metrics["commands_within_limits"] = bool(

@@ -10,11 +10,13 @@ import numpy as np
 
 from .. import checks, files, vehicles
 from ..control.mppi import REFERENCE_LENGTH, vehicle_state_weights
-from ..obstacles import Cylinder, check_obstacles
+from ..obstacles import Cylinder, box_surface_points, check_obstacles
 from ..obstacles import from_dict as obstacle_from_dict
 from ..reference import Path, Trajectory, end_state, path_from_dict, trajectory_from_dict
 from ..sim import MAX_PHYSICS_DT
-from ..state import make_state
+from ..state import make_state, rotation_matrix
+from ..structures import MeshObstacle, box_mesh, grid_cell_for, grid_padding_for, merge_meshes, prism_mesh
+from ..terrain import Seafloor, check_altitudes, check_seafloor, seafloor_from_dict, synthetic_seabed
 from ..vehicles import Vehicle
 
 # Q of the paper's task files (MT p3.9 config/tasks/*.yaml): no weight on heave velocity.
@@ -57,6 +59,10 @@ class Scenario:
         plant_damping_scale: factors (one, or six per axis) on the plant's linear and quadratic damping
             while MPPI's model keeps the file's (``damping_scale`` of :func:`warp_mppi.vehicles.load`), or None.
         plant_added_mass_scale: factors (one or six) on the plant's added mass, or None.
+        seafloor: a :class:`~warp_mppi.terrain.Seafloor` (bathymetry) the vehicle must stay above,
+            or None for open water; the start must have the whole hull above it.
+        altitude: with a seafloor, the height (m, > 0) above it that the controller holds instead
+            of the reference's depth (terrain following), or None. The PID baselines ignore it.
         description: one line for ``warp-mppi list``.
     """
 
@@ -78,6 +84,8 @@ class Scenario:
     trajectory: Trajectory | None = None
     plant_damping_scale: tuple | None = None
     plant_added_mass_scale: tuple | None = None
+    seafloor: Seafloor | None = None
+    altitude: float | None = None
     description: str = ""
 
     def __post_init__(self):
@@ -113,6 +121,25 @@ class Scenario:
                 set_("buoyancy", next(iter(plant.buoyancy_variants)))
                 plant = self.plant_vehicle()
         set_("obstacles", check_obstacles(self.obstacles))
+        check_seafloor(self.seafloor)
+        if self.altitude is not None:
+            set_("altitude", float(check_altitudes(self.altitude, 1, self.seafloor)[0]))
+        if self.seafloor is not None:
+            hull = plant.hull
+            corners = hull.center + hull.size / 2 * np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)])
+            low = float(np.min(self.seafloor.altitude(self.start[:3] + corners @ rotation_matrix(self.start[3:7]).T)))
+            if low <= 0.0:
+                raise ValueError(f"start {self.start[:3].tolist()} puts the hull {-low:.3g} m below the seafloor "
+                                 f"({self.seafloor.source}); start above it")  # fmt: skip
+        meshes = [o for o in self.obstacles if isinstance(o, MeshObstacle)]
+        if meshes:
+            hull = plant.hull
+            points = self.start[:3] + box_surface_points(hull.size, hull.center) @ rotation_matrix(self.start[3:7]).T
+            for ob in meshes:
+                gap = float(np.min(ob.distance(points)))
+                if gap <= 0.0:
+                    raise ValueError(f"start {self.start[:3].tolist()} puts the hull inside {ob.source} "
+                                     f"({-gap:.3g} m deep); start outside it")  # fmt: skip
         duration = checks.positive("duration", self.duration)
         period = checks.number("control_period (s)", self.control_period, low=0.0, high=MAX_CONTROL_PERIOD, strict=True)
         dt = checks.number("physics_dt (s)", self.physics_dt, low=0.0, high=min(period, MAX_PHYSICS_DT), strict=True)
@@ -175,7 +202,7 @@ class _BuiltIn:
     goal: tuple | None  # offset of the goal from the start (m, at scale 1); None with a mission
     obstacles: tuple = ()  # (kind, offsets..., radius) at scale 1
     fields: tuple = ()  # other Scenario fields, (name, value)
-    mission: object = None  # f(at, scale) -> Scenario fields of a path or trajectory (and its duration, current)
+    mission: object = None  # f(at, scale, vehicle) -> Scenario fields of a path or trajectory (duration, current, ...)
 
     def build(self, name: str, vehicle: str) -> Scenario:
         scale = vehicles.load(vehicle).hull.size[0] / REFERENCE_LENGTH
@@ -184,7 +211,8 @@ class _BuiltIn:
         obstacles = tuple(Cylinder(at(p1), at(p2), scale * r) for p1, p2, r in self.obstacles)
         fields = dict(self.fields)
         if self.mission is not None:
-            fields.update(self.mission(at, scale))
+            fields.update(self.mission(at, scale, vehicles.load(vehicle)))
+        obstacles += tuple(fields.pop("obstacles", ()))
         if "external_forces" in fields:  # given as fractions of the vehicle's action limits
             limits = vehicles.load(vehicle).action_limits
             fields["external_forces"] = tuple((t, tuple(np.asarray(w) * limits)) for t, w in fields["external_forces"])
@@ -196,7 +224,7 @@ class _BuiltIn:
                         **fields)  # fmt: skip
 
 
-def _survey(at, scale: float) -> dict:
+def _survey(at, scale: float, vehicle: Vehicle) -> dict:
     """A lawnmower of 4 legs of 20 m along x, 4 m apart, at 0.5 m/s (corners rounded by 1 m), with an
     unmodelled 0.2 m/s current across the legs; lengths x s, speed and current x sqrt(s)."""
     corners = [(0, 0), (20, 0), (20, 4), (0, 4), (0, 8), (20, 8), (20, 12), (0, 12)]
@@ -204,7 +232,68 @@ def _survey(at, scale: float) -> dict:
     return {"path": path, "current": (0.0, 0.2 * np.sqrt(scale), 0.0), "duration": _mission_time(path.duration)}
 
 
-def _helix(at, scale: float) -> dict:
+TERRAIN_SEED = 0
+
+
+def _terrain_survey(at, scale: float, vehicle: Vehicle) -> dict:
+    """The survey's lawnmower (legs along x, 4 m apart) at 2 m altitude over a generated seabed
+    (seed :data:`TERRAIN_SEED`): a 2 % slope down along the legs, 0.3 m RMS roughness at about 5 m
+    wavelength and a 4 m Gaussian ridge, 6 m wide at half height, across the legs at x = 10 m; the
+    unmodelled 0.2 m/s current across the legs. Lengths (altitude, heights, wavelength) x s, speed
+    and current x sqrt(s). The path's points lie at the altitude over the seabed."""
+    altitude = 2.0 * scale
+    start = at((0.0, 0.0, 0.0))
+    floor = synthetic_seabed(
+        TERRAIN_SEED, start[:2] + scale * np.array([-10.0, -10.0]), start[:2] + scale * np.array([30.0, 22.0]),
+        0.25 * scale, depth=0.0, slope=(-0.02, 0.0), roughness=0.3 * scale, wavelength=5.0 * scale,
+        ridges=[(4.0 * scale, 6.0 * scale, start[:2] + scale * np.array([10.0, 0.0]), 90.0)],
+        source="terrain-survey seabed",
+    )  # fmt: skip
+    # the seabed lies at the altitude below the start
+    floor = Seafloor(floor.heights + (start[2] - altitude - floor.height(start[0], start[1])), floor.origin,
+                     floor.cell, source=floor.source)  # fmt: skip
+    corners = [(0, 0), (20, 0), (20, 4), (0, 4), (0, 8), (20, 8), (20, 12), (0, 12)]
+    points = [at((x, y, 0.0)) for x, y in corners]
+    points = [(p[0], p[1], float(floor.height(p[0], p[1])) + altitude) for p in points]
+    path = Path(points, speed=0.5 * np.sqrt(scale), corner_radius=1.0 * scale)
+    return {"path": path, "current": (0.0, 0.2 * np.sqrt(scale), 0.0), "duration": _mission_time(path.duration),
+            "seafloor": floor, "altitude": altitude}  # fmt: skip
+
+
+def _harbour(at, scale: float, vehicle: Vehicle) -> dict:
+    """A goal under a pier's deck (x, y, z offsets from the start, m, x s): the pier runs along x from
+    8 to 20 m, 6 m wide, its 1 m deck from 1 to 2 m above the start's depth on two rows of four piles
+    (r = 0.3 m, at y = +-2.5 m); a 3 m quay wall across its end (x = 20 to 23 m, 30 m long); the
+    bottom slopes up towards the wall, from 8 m below the start's depth at x = 0 to 6 m at the wall.
+    The goal is at (14.25, 0, -1), between the piles and 2 m under the deck. Each structure is a mesh
+    baked into its own distance grid (cell and padding from the vehicle's collision spheres)."""
+    o = at((0.0, 0.0, 0.0))
+    h = lambda x: -8.0 + 0.1 * x  # noqa: E731 (offset from the start's depth at scale 1)
+    n = 81
+    xs, ys = np.linspace(-10.0, 30.0, n), np.linspace(-15.0, 15.0, 61)
+    heights = o[2] + scale * np.tile(h(xs), (len(ys), 1))
+    floor = Seafloor(heights, o[:2] + scale * np.array([-10.0, -15.0]), scale * (xs[1] - xs[0]), source="harbour bottom")
+    piles = [prism_mesh((x, y), 0.3, h(x) - 0.5, 1.5) for x in (9.0, 12.5, 16.0, 19.5) for y in (-2.5, 2.5)]
+    pier = merge_meshes([box_mesh((8.0, -3.0, 1.0), (20.0, 3.0, 2.0)), *piles])
+    wall = box_mesh((20.0, -15.0, h(20.0) - 1.0), (23.0, 15.0, 4.0))
+    structures = _baked(tuple(map(float, o)), scale, grid_cell_for(vehicle), grid_padding_for(vehicle), pier, wall)
+    return {"obstacles": structures, "seafloor": floor, "duration": 60.0}
+
+
+_BAKED: dict = {}
+
+
+def _baked(origin: tuple, scale: float, cell: float, pad: float, pier, wall) -> tuple:
+    """The harbour's mesh obstacles, baked once per placement and grid (they are immutable)."""
+    key = (origin, scale, cell, pad)
+    if key not in _BAKED:
+        _BAKED[key] = tuple(MeshObstacle(v, f, position=origin, scale=scale, cell=cell, padding=pad,
+                                         source=f"harbour {name}")
+                            for name, (v, f) in (("pier", pier), ("quay wall", wall)))  # fmt: skip
+    return _BAKED[key]
+
+
+def _helix(at, scale: float, vehicle: Vehicle) -> dict:
     """A timed spiral descent: radius 5 m, 2 m of depth per turn, two turns of 120 s each, from the
     start (the circle's centre 5 m to its left); lengths x s, times x sqrt(s) (speeds x sqrt(s))."""
     turn = 120.0 * np.sqrt(scale)
@@ -214,7 +303,7 @@ def _helix(at, scale: float) -> dict:
     return {"trajectory": Trajectory(t, points), "duration": _mission_time(2.0 * turn)}
 
 
-def _station_keeping(at, scale: float) -> dict:
+def _station_keeping(at, scale: float, vehicle: Vehicle) -> dict:
     """Hold the start 120 s under a periodic push: 8 % of the surge and sway action limits, 8 s period,
     as a sine sampled every 0.5 s (world frame)."""
     times = np.arange(0.0, 120.0, 0.5)
@@ -259,6 +348,17 @@ SCENARIOS: dict[str, _BuiltIn] = {
         None,
         mission=_survey,
     ),
+    "terrain-survey": _BuiltIn(
+        "the survey lawnmower at 2 m altitude over a generated seabed: 2 % slope, 0.3 m roughness, a 4 m ridge "
+        "across the legs; unmodelled 0.2 m/s current",
+        None,
+        mission=_terrain_survey,
+    ),
+    "harbour": _BuiltIn(
+        "to a goal 2 m under a pier's deck, between its piles, beside a quay wall, over a sloping bottom (meshes)",
+        (14.25, 0.0, -1.0),
+        mission=_harbour,
+    ),
     "helix": _BuiltIn("timed spiral descent: radius 5 m, 2 m down per turn, two turns of 120 s", None, mission=_helix),
     "station-keeping": _BuiltIn(
         "hold (0, 0, -50) 120 s under a periodic push of 8 % of the surge and sway limits (8 s period)",
@@ -272,12 +372,12 @@ _FILE_KEYS = {
     "name", "waypoints", "start", "vehicle", "buoyancy", "obstacles", "duration", "control_period", "physics_dt",
     "current", "state_weights", "switch_distance", "thruster_health", "external_forces", "description", "path",
     "trajectory",
-    "plant_damping_scale", "plant_added_mass_scale",
+    "plant_damping_scale", "plant_added_mass_scale", "seafloor", "altitude",
 }  # fmt: skip
 _MISSION_KEYS = ("waypoints", "path", "trajectory")  # a file holds exactly one
 
 
-_FILE_STRINGS = {"name", "vehicle", "buoyancy", "description"}  # every other value is a number or a list of them
+_FILE_STRINGS = {"name", "vehicle", "buoyancy", "description", "seafloor.heightmap"}  # every other value is a number or a list of them
 _FILE_NULLABLE = {"current", "thruster_health", "plant_damping_scale", "plant_added_mass_scale"}
 MAX_FILE_ENTRIES = 1_000_000
 MAX_FILE_INT = 10**18  # integers beyond this are refused by magnitude (no float overflow later)
@@ -299,12 +399,13 @@ def _check_file_values(data: dict, p: pathlib.Path, label: str = "scenario file"
         if isinstance(v, str) and where == "path.heading":
             continue
         if isinstance(v, bool):
-            raise ValueError(f"{label} {p}: {where} must be a number, got {json.dumps(v)}")
+            kind = "a string" if where in _FILE_STRINGS else "a number"
+            raise ValueError(f"{label} {p}: {where} must be {kind}, got {json.dumps(v)}")
         if v is None:
             if where not in _FILE_NULLABLE:
                 raise ValueError(f"{label} {p}: {where} must not be null")
         elif isinstance(v, str):
-            if where not in _FILE_STRINGS and not (obstacle and where.endswith(".type")):
+            if where not in _FILE_STRINGS and not (obstacle and where.endswith((".type", ".file", ".grid"))):
                 raise ValueError(f"{label} {p}: {where} must be a number, got {v!r}")
         elif where in _FILE_STRINGS:
             raise ValueError(f"{label} {p}: {where} must be a string, got {v!r}")
@@ -318,7 +419,7 @@ def _check_file_values(data: dict, p: pathlib.Path, label: str = "scenario file"
             todo += reversed([(f"{where}[{i}]", item, key) for i, item in enumerate(v)])
         elif isinstance(v, dict) and key == "obstacles" and where.count("[") == 1 and "." not in where:
             todo += reversed([(f"{where}.{k}", item, key) for k, item in v.items()])
-        elif isinstance(v, dict) and where in ("path", "trajectory"):
+        elif isinstance(v, dict) and where in ("path", "trajectory", "seafloor"):
             todo += reversed([(f"{where}.{k}", item, key) for k, item in v.items()])
         else:
             what = "an object" if isinstance(v, dict) else f"a {type(v).__name__}"
@@ -377,9 +478,12 @@ def load_scenario(path) -> Scenario:
     optional), see :mod:`warp_mppi.reference`; and optionally ``start``
     ([x, y, z] or a state), ``vehicle`` (a built-in name or a vehicle file; a relative path is taken
     from the scenario file's folder), ``buoyancy``, ``obstacles`` (list of ``{"type": "cylinder", "p1", "p2",
-    "radius"}`` or ``{"type": "sphere", "center", "radius"}``), ``duration``, ``control_period``,
+    "radius"}``, ``{"type": "sphere", "center", "radius"}`` or ``{"type": "mesh", "file", "position",
+    "yaw", "scale", "grid"}``: an STL/OBJ file, or a saved distance grid, relative to the scenario
+    file's folder, :class:`warp_mppi.structures.MeshObstacle`), ``duration``, ``control_period``,
     ``physics_dt``, ``current``, ``state_weights``, ``switch_distance``, ``thruster_health``,
-    ``description``. Errors name the file and the offending key: values of the wrong kind (``true``
+    ``description``, ``seafloor`` (``{heightmap: file, origin: [x, y], cell: m}``, the file relative
+    to the scenario file's folder, :func:`warp_mppi.terrain.load_seafloor`) and ``altitude`` (m). Errors name the file and the offending key: values of the wrong kind (``true``
     as a radius, a string for a number), files over 16 MiB or nested too deeply are refused.
     """
     p = pathlib.Path(path)
@@ -405,14 +509,27 @@ def load_scenario(path) -> Scenario:
         fields["trajectory"] = trajectory_from_dict(data["trajectory"], f"scenario file {p}: trajectory")
     if "start" in data:
         fields["start"] = _file_goal(data["start"], f"scenario file {p}: start")
+    if "seafloor" in data:
+        fields["seafloor"] = seafloor_from_dict(data["seafloor"], p.parent, f"scenario file {p}: seafloor")
     if not isinstance(data.get("obstacles", []), list):
         raise ValueError(f"scenario file {p}: obstacles must be a list")
-    fields["obstacles"] = tuple(
-        obstacle_from_dict(o, f"scenario file {p}: obstacles[{i}]") for i, o in enumerate(data.get("obstacles", []))
-    )
     vehicle = data.get("vehicle")
     if isinstance(vehicle, str) and not vehicles.is_builtin(vehicle) and not pathlib.Path(vehicle).is_absolute():
         fields["vehicle"] = str(p.parent / vehicle)
+    meshes = [o for o in data.get("obstacles", []) if isinstance(o, dict) and o.get("type") == "mesh"]
+    body = None
+    if meshes:  # the grids' cell and padding come from the vehicle's collision spheres
+        try:
+            body = vehicles.load(fields.get("vehicle", "rexrov2"))
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"scenario file {p}: {exc}") from None
+
+    def obstacle(o, where):
+        if isinstance(o, dict) and o.get("type") == "mesh":
+            return MeshObstacle.from_dict(o, where, p.parent, cell=grid_cell_for(body), padding=grid_padding_for(body))
+        return obstacle_from_dict(o, where)
+
+    fields["obstacles"] = tuple(obstacle(o, f"scenario file {p}: obstacles[{i}]") for i, o in enumerate(data.get("obstacles", [])))
     try:
         return Scenario(**fields)
     except (TypeError, ValueError) as exc:

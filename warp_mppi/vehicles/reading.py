@@ -33,7 +33,9 @@ def not_regular(path) -> str | None:
 
 MiB = 1 << 20
 INPUT_LIMITS = {"vehicle file": 16 * MiB, "scenario file": 16 * MiB, "path file": 16 * MiB,
-                "obstacles file": 16 * MiB, "configuration file": 16 * MiB}  # fmt: skip
+                "obstacles file": 16 * MiB, "configuration file": 16 * MiB,
+                # maps (binary or text): a 256 MiB heightmap holds 64 M float32 heights (8000 x 8000)
+                "seafloor file": 256 * MiB, "mesh file": 256 * MiB, "distance grid file": 256 * MiB}  # fmt: skip
 MAX_DEPTH = 64  # nesting of lists and mappings in an input file
 MAX_ALIASES = 1000  # YAML aliases (*name) in an input file: no alias bombs
 
@@ -51,6 +53,17 @@ def read_input(path, what: str) -> str:
     size limit from :data:`INPUT_LIMITS`. :class:`InputError` (a ValueError, one line) for a missing
     file, anything but a regular file (a device such as /dev/zero, a FIFO: refused without reading
     it), a file over the limit, an unreadable or non-UTF-8 file."""
+    p = pathlib.Path(path)
+    data = read_bytes(p, what)
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputError(what, p, f"not UTF-8 text: {exc.reason} at byte {exc.start}") from None
+
+
+def read_bytes(path, what: str) -> bytes:
+    """The bytes of the input file ``path`` under the same rules as :func:`read_input` (a regular
+    file under its kind's size limit, read without blocking), for binary files (maps)."""
     limit = INPUT_LIMITS[what]
     p = pathlib.Path(path)
     try:
@@ -74,10 +87,7 @@ def read_input(path, what: str) -> str:
         raise InputError(what, p, exc.strerror or str(exc)) from None
     if len(data) > limit:
         raise InputError(what, p, f"it is more than the {limit // MiB} MiB allowed")
-    try:
-        return data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise InputError(what, p, f"not UTF-8 text: {exc.reason} at byte {exc.start}") from None
+    return data
 
 
 class _TooDeep(yaml.YAMLError):
