@@ -504,5 +504,5 @@ def test_obstacles_from_the_simulator_and_from_a_file(context, tmp_path):
             samples=100, horizon=10, obstacles_file=str(tmp_path / name), obstacles_topic="")))  # fmt: skip
         assert len(node.controller.obstacles) == 1 and isinstance(node.controller.obstacles[0], kind)
     (tmp_path / "bad.json").write_text('[{"type": "cube", "size": 1}]')
-    with pytest.raises(ParameterError, match="obstacles_file.*cylinder' or 'sphere"):
+    with pytest.raises(ParameterError, match="obstacles_file.*'cylinder', 'sphere' or 'mesh'"):
         ControllerNode(context=context, parameter_overrides=params(obstacles_file=str(tmp_path / "bad.json")))

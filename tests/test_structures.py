@@ -170,3 +170,18 @@ def test_harbour_is_built_from_meshes_and_scaled():
     assert deck_bottom - goal[2] == pytest.approx(2.0)
     np.testing.assert_allclose(blue.waypoints[0][:3] - blue.start[:3], s * (goal - rex.start[:3]), atol=1e-9)
     assert get_scenario("harbour").obstacles[0] is rex.obstacles[0]  # baked once
+
+
+def test_harbour_recording_holds_the_seafloor_structures_and_altitude(tmp_path):
+    import rerun as rr
+
+    from warp_mppi.experiments import run_case
+
+    run_case("harbour", "mppi", samples=64, horizon=10, duration=0.5, record=tmp_path / "h.rrd", rollouts=4)
+    kinds = {}
+    for c in rr.chunk.RrdReader(str(tmp_path / "h.rrd")).stream().to_chunks():
+        kinds.setdefault(c.entity_path, set()).update(c.to_record_batch().schema.names)
+    assert any("Mesh3D" in k for k in kinds["/world/seafloor"])
+    assert any("vertex_colors" in k for k in kinds["/world/seafloor"])
+    assert all(any("Mesh3D" in k for k in kinds[f"/world/obstacles/{i}"]) for i in (0, 1))
+    assert "/plots/altitude" in kinds

@@ -296,7 +296,7 @@ def test_seafloor_metrics_count_contacts_as_collisions():
 def test_terrain_survey_is_generated_and_scaled():
     rex, blue = get_scenario("terrain-survey"), get_scenario("terrain-survey", vehicle="bluerov2_heavy")
     s = blue.altitude / rex.altitude
-    assert rex.altitude == 2.0 and 0.1 < s < 0.2
+    assert rex.altitude == 2.0 and s == pytest.approx(0.575 / 1.5)  # by the BlueROV2's width
     np.testing.assert_array_equal(rex.seafloor.heights, get_scenario("terrain-survey").seafloor.heights)  # seeded
     assert rex.seafloor.altitude(rex.start[:3]) == pytest.approx(2.0)
     assert blue.seafloor.altitude(blue.start[:3]) == pytest.approx(blue.altitude)

@@ -2,7 +2,8 @@
 
 Entity layout (timelines ``step`` and ``sim_time``)::
 
-    world/obstacles/{i}         Cylinders3D / Ellipsoids3D (static)
+    world/obstacles/{i}         Cylinders3D / Ellipsoids3D / Mesh3D of a structure (static)
+    world/seafloor              Mesh3D of the seafloor coloured by depth (static; with a seafloor)
     world/goals                 Points3D of the waypoints (static)
     world/reference_path        LineStrips3D of the path or trajectory followed (static; with one)
     world/reference             Points3D of the step's reference point (with a path or trajectory)
@@ -23,6 +24,8 @@ Entity layout (timelines ``step`` and ``sim_time``)::
                                 ``current_estimate``, e.g. MPPI): world x, y (m/s)
     plots/compute_ms            Scalars time per command (ms)
     plots/cross_track           Scalars cross-track error (m) against the path (with a path or trajectory)
+    plots/altitude              Scalars height above the seafloor (m): of the reference point, of the hull's
+                                lowest point, and the altitude asked (with a seafloor)
 
 The recorder uses only the controller interfaces of :mod:`warp_mppi.control.protocol`: any
 :class:`~warp_mppi.control.Controller` is recorded; a :class:`~warp_mppi.control.SamplingController`
@@ -43,8 +46,9 @@ import numpy as np
 
 from . import files
 from .control.protocol import SamplingController
-from .obstacles import Cylinder, Sphere
+from .obstacles import Cylinder, Sphere, box_surface_points, hull_points_world
 from .state import axis_errors
+from .structures import MeshObstacle
 
 SERIES_FLUSH_STEPS = 50  # plot rows are sent in bulk, and the file flushed, every this many steps, and on close
 FLUSH_TIMEOUT = 5.0  # s a flush may take before the recording is declared failed
@@ -147,7 +151,22 @@ def plots_for(vehicle, scenario=None) -> list[Plot]:
         Plot("ess", "effective sample size (samples)", ("ESS",), (_PALETTE[4],)),
         Plot("compute_ms", "compute time per command (ms)", ("ms",), (_PALETTE[7],)),
     ] + ([Plot("cross_track", "cross-track error (m)", ("cross-track error",), (_PALETTE[6],))]
-         if scenario is not None and scenario.reference is not None else [])  # fmt: skip
+         if scenario is not None and scenario.reference is not None else []) + (
+        [Plot("altitude", "height above the seafloor (m)", ALTITUDE_SERIES, (_PALETTE[0], _PALETTE[1], _PALETTE[2]))]
+        if scenario is not None and getattr(scenario, "seafloor", None) is not None else [])  # fmt: skip
+
+
+ALTITUDE_SERIES = ("reference point", "hull's lowest point", "asked")
+_DEPTH_RAMP = np.array([[40, 40, 110], [40, 110, 150], [90, 160, 120], [190, 170, 110], [230, 210, 170]], float)
+
+
+def depth_colors(heights: np.ndarray) -> np.ndarray:
+    """(N, 3) uint8 colours of seafloor heights: deep blue at the lowest, sand at the highest."""
+    h = np.asarray(heights, float)
+    span = float(np.ptp(h)) or 1.0
+    x = (h - h.min()) / span * (len(_DEPTH_RAMP) - 1)
+    i = np.minimum(x.astype(int), len(_DEPTH_RAMP) - 2)
+    return (_DEPTH_RAMP[i] + (x - i)[:, None] * (_DEPTH_RAMP[i + 1] - _DEPTH_RAMP[i])).astype(np.uint8)
 
 
 def scene_bounds(scenario, vehicle) -> tuple[np.ndarray, np.ndarray]:
@@ -166,6 +185,9 @@ def scene_bounds(scenario, vehicle) -> tuple[np.ndarray, np.ndarray]:
             pts.append(near + ob.radius * np.array([[-1.0, -1, -1], [1, 1, 1]]))
         elif isinstance(ob, Sphere):
             pts.append(ob.center + ob.radius * np.array([[-1.0, -1, -1], [1, 1, 1]]))
+        elif isinstance(ob, MeshObstacle):  # its vertex nearest the path
+            v = ob.world_vertices
+            pts.append(v[np.argmin(np.min(np.linalg.norm(v[:, None] - line[None], axis=2), axis=1))][None])
     allp = np.vstack(pts)
     pad = 1.5 * float(np.max(vehicle.hull.size))
     return allp.min(axis=0) - pad, allp.max(axis=0) + pad
@@ -258,6 +280,7 @@ class Recorder:
         self._progress = 0.0
         self._path = np.empty((1024, 3), dtype=np.float32)  # grows by doubling
         self._path_len = 0
+        self._hull_points = None  # the hull's surface samples for the altitude plot (with a seafloor)
         self._series: dict[str, tuple[list, list, list]] = {}  # entity -> steps, times, rows
         self._poses: tuple[list, list, list] = ([], [], [])  # vehicle transforms, sent in bulk too
         try:
@@ -277,6 +300,11 @@ class Recorder:
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         for i, ob in enumerate(self.scenario.obstacles):
             rec.log(f"world/obstacles/{i}", ob.draw(rr), static=True)
+        floor = getattr(self.scenario, "seafloor", None)
+        if floor is not None:
+            verts, tris = floor.mesh()
+            rec.log("world/seafloor", rr.Mesh3D(vertex_positions=verts.astype(np.float32), triangle_indices=tris.astype(np.uint32),
+                                                vertex_colors=depth_colors(verts[:, 2])), static=True)  # fmt: skip
         goals = np.array([w[:3] for w in self.scenario.waypoints])
         rec.log("world/goals", rr.Points3D(goals, radii=0.15, colors=[(60, 200, 90)]), static=True)
         if self.scenario.reference is not None:
@@ -376,6 +404,14 @@ class Recorder:
         self._scalars("plots/wrench", k, sim_time, command)
         self._scalars("plots/thrust", k, sim_time, thrusts)
         self._scalars("plots/compute_ms", k, sim_time, [compute_ms])
+        floor = getattr(self.scenario, "seafloor", None)
+        if floor is not None:
+            hull = self.vehicle.hull
+            if self._hull_points is None:
+                self._hull_points = box_surface_points(hull.size, hull.center)
+            lowest = float(np.min(floor.altitude(hull_points_world(state[None], self._hull_points)[0])))
+            asked = self.scenario.altitude if self.scenario.altitude is not None else np.nan
+            self._scalars("plots/altitude", k, sim_time, [float(floor.altitude(state[:3])), lowest, asked])
         if self._mission is not None:
             path, window = self._mission
             s, d = path.track(state[None, :3], window, self._progress)

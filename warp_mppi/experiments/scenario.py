@@ -22,6 +22,7 @@ from ..vehicles import Vehicle
 # Q of the paper's task files (MT p3.9 config/tasks/*.yaml): no weight on heave velocity.
 TASK_WEIGHTS = (10.0, 10.0, 10.0, 100.0, 10.0, 10.0, 0.0, 10.0, 10.0, 10.0)
 START = (0.0, 0.0, -50.0)
+REFERENCE_SIZE = np.array([2.6, 1.5, 1.6])  # m, the RexROV2's hull (length, width, height)
 MAX_STEPS = 1_000_000  # control steps in one run: the result arrays stay below ~250 MB
 MAX_CONTROL_PERIOD = 10.0  # s
 
@@ -196,16 +197,21 @@ class _BuiltIn:
     """A built-in scenario drawn for the RexROV2, scaled to other vehicles by s = hull length / 2.6 m:
     offsets from the start, obstacle sizes and the waypoint switching radius by s, the translational
     weights of Q (position, linear velocity) by 1 / s^2, so that the cost counts errors in vehicle
-    lengths as it does for the RexROV2."""
+    lengths as it does for the RexROV2. ``scale_by="size"`` (the scenes with structures and a
+    seabed) takes s as the largest of the hull's length, width and height ratios to the RexROV2's
+    (2.6, 1.5, 1.6 m), so that a vehicle wider or taller for its length than the RexROV2 (the
+    BlueROV2 Heavy: s = 0.383 by width, 0.176 by length) fits the scene as the RexROV2 does."""
 
     description: str
     goal: tuple | None  # offset of the goal from the start (m, at scale 1); None with a mission
     obstacles: tuple = ()  # (kind, offsets..., radius) at scale 1
     fields: tuple = ()  # other Scenario fields, (name, value)
     mission: object = None  # f(at, scale, vehicle) -> Scenario fields of a path or trajectory (duration, current, ...)
+    scale_by: str = "length"
 
     def build(self, name: str, vehicle: str) -> Scenario:
-        scale = vehicles.load(vehicle).hull.size[0] / REFERENCE_LENGTH
+        size = vehicles.load(vehicle).hull.size
+        scale = float(size[0] / REFERENCE_LENGTH if self.scale_by == "length" else np.max(size / REFERENCE_SIZE))
         start = np.asarray(START)
         at = lambda offset: start + scale * np.asarray(offset, float)  # noqa: E731
         obstacles = tuple(Cylinder(at(p1), at(p2), scale * r) for p1, p2, r in self.obstacles)
@@ -353,11 +359,13 @@ SCENARIOS: dict[str, _BuiltIn] = {
         "across the legs; unmodelled 0.2 m/s current",
         None,
         mission=_terrain_survey,
+        scale_by="size",
     ),
     "harbour": _BuiltIn(
         "to a goal 2 m under a pier's deck, between its piles, beside a quay wall, over a sloping bottom (meshes)",
         (14.25, 0.0, -1.0),
         mission=_harbour,
+        scale_by="size",
     ),
     "helix": _BuiltIn("timed spiral descent: radius 5 m, 2 m down per turn, two turns of 120 s", None, mission=_helix),
     "station-keeping": _BuiltIn(

@@ -16,6 +16,8 @@ from warp_mppi.obstacles import Cylinder, Sphere
 from warp_mppi.reference import Path as ReferencePath
 from warp_mppi.sim import PhysicsError, Simulator
 from warp_mppi.state import make_goal
+from warp_mppi.structures import MeshObstacle, grid_cell_for, grid_padding_for
+from warp_mppi.terrain import load_seafloor
 from warp_mppi.vehicles import load as _load
 
 __all__ = [
@@ -31,7 +33,9 @@ __all__ = [
     "model_correction_of",
     "current_estimate_of",
     "get_scenario",
+    "MeshObstacle",
     "load_obstacles",
+    "load_seafloor",
     "load_vehicle",
     "make_config",
     "make_goal",
@@ -108,9 +112,13 @@ def disturbance_of(controller) -> np.ndarray:
 MAX_OBSTACLES = 4096  # entries of an obstacles file (MPPIConfig.max_obstacles is at most this)
 
 
-def _obstacle(entry, where: str):
+def _obstacle(entry, where: str, base: pathlib.Path, vehicle):
+    if isinstance(entry, dict) and entry.get("type") == "mesh":
+        if vehicle is None:
+            raise ValueError(f"{where}: a mesh obstacle needs the vehicle (its grid's cell and padding)")
+        return MeshObstacle.from_dict(entry, where, base, cell=grid_cell_for(vehicle), padding=grid_padding_for(vehicle))
     if not isinstance(entry, dict) or entry.get("type") not in ("cylinder", "sphere"):
-        raise ValueError(f"{where} must be a mapping with type 'cylinder' or 'sphere', got {entry!r}")
+        raise ValueError(f"{where} must be a mapping with type 'cylinder', 'sphere' or 'mesh', got {entry!r}")
     keys = {"cylinder": {"type", "p1", "p2", "radius"}, "sphere": {"type", "center", "radius"}}[entry["type"]]
     if set(entry) != keys:
         raise ValueError(f"{where} ({entry['type']}) needs exactly the keys {sorted(keys)}, got {sorted(entry)}")
@@ -130,9 +138,11 @@ def _obstacle(entry, where: str):
         raise ValueError(f"{where}: {exc}") from None
 
 
-def load_obstacles(path) -> tuple:
+def load_obstacles(path, vehicle=None) -> tuple:
     """Obstacles from a JSON or YAML file: a list of ``{type: cylinder, p1, p2, radius}`` /
-    ``{type: sphere, center, radius}`` entries, or a mapping (a scenario file) with such a list under
+    ``{type: sphere, center, radius}`` / ``{type: mesh, file, position, yaw, scale, grid}`` entries
+    (a mesh's files relative to this file's folder, its distance grid baked for ``vehicle``'s
+    collision spheres unless a saved ``grid`` is named), or a mapping (a scenario file) with such a list under
     ``obstacles``. The limits of scenario files apply (a regular file of at most 16 MiB, nesting and
     YAML aliases bounded, no duplicate keys, at most :data:`MAX_OBSTACLES` entries), and coordinates
     are numbers within +-1e5 m (never strings or booleans). Errors name the file and the entry."""
@@ -145,4 +155,4 @@ def load_obstacles(path) -> tuple:
         raise ValueError(f"obstacles file {p} must hold a list of obstacles or a mapping with 'obstacles'")
     if len(data) > MAX_OBSTACLES:
         raise ValueError(f"obstacles file {p} holds {len(data)} obstacles, more than {MAX_OBSTACLES}")
-    return tuple(_obstacle(o, f"obstacles file {p}: obstacles[{i}]") for i, o in enumerate(data))
+    return tuple(_obstacle(o, f"obstacles file {p}: obstacles[{i}]", p.parent, vehicle) for i, o in enumerate(data))

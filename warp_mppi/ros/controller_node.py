@@ -29,8 +29,8 @@ from . import guard
 from . import messages as msgs
 from . import params as prm
 from ._lib import (
-    MPPIController, ReferencePath, current_estimate_of, disturbance_of, load_obstacles, load_vehicle, make_config,
-    make_goal, model_correction_of, preset_names,
+    MeshObstacle, MPPIController, ReferencePath, current_estimate_of, disturbance_of, load_obstacles, load_seafloor,
+    load_vehicle, make_config, make_goal, model_correction_of, preset_names,
 )
 
 ODOMETRY_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)  # matches reliable and best effort
@@ -70,16 +70,29 @@ class ControllerNode(guard.Warnings, prm.ParameterNode):
                 goal = msgs.goal_from_list(p.goal, ned=self._ned)
             except ValueError as exc:
                 raise prm.ParameterError("goal", str(exc)) from None
-        obstacles = ()
-        if p.obstacles_file:
-            try:
-                obstacles = load_obstacles(p.obstacles_file)
-            except ValueError as exc:
-                raise prm.ParameterError("obstacles_file", str(exc)) from None
         try:
             vehicle = load_vehicle(p.vehicle, "controller")
         except (ValueError, TypeError, OSError) as exc:
             raise prm.ParameterError("vehicle", str(exc)) from None
+        obstacles = ()
+        if p.obstacles_file:
+            try:
+                with warnings.catch_warnings(record=True) as caught:  # a mesh that is not watertight
+                    warnings.simplefilter("always")
+                    obstacles = load_obstacles(p.obstacles_file, vehicle)
+            except ValueError as exc:
+                raise prm.ParameterError("obstacles_file", str(exc)) from None
+            self._forward(caught)
+        self._meshes = tuple(o for o in obstacles if isinstance(o, MeshObstacle))  # kept when the topic's list changes
+        seafloor = None
+        if p.seafloor_file:
+            try:
+                seafloor = load_seafloor(p.seafloor_file, origin=p.seafloor_origin or None, cell=p.seafloor_cell,
+                                         device=p.device)  # fmt: skip
+            except (ValueError, TypeError) as exc:
+                raise prm.ParameterError("seafloor_file", str(exc)) from None
+        elif p.altitude is not None:
+            raise prm.ParameterError("altitude", "needs a seafloor_file (the altitude is held above it)")
         changes = {k: getattr(p, k) for k in ("samples", "horizon", "seed", "collision_margin") if getattr(p, k) is not None}
         changes["device"] = p.device
         if p.rate is not None:
@@ -92,7 +105,8 @@ class ControllerNode(guard.Warnings, prm.ParameterNode):
         try:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
-                self.controller = MPPIController(cfg, vehicle, goal if goal is not None else placeholder, obstacles)
+                self.controller = MPPIController(cfg, vehicle, goal if goal is not None else placeholder, obstacles,
+                                                 seafloor=seafloor, altitude=p.altitude)  # fmt: skip
         except (ValueError, TypeError) as exc:
             raise prm.ParameterError(None, f"invalid controller parameters: {exc}") from None
         self._forward(caught)
@@ -105,7 +119,7 @@ class ControllerNode(guard.Warnings, prm.ParameterNode):
         self.controller.reset()
 
         self._has_goal = goal is not None
-        self._obstacle_key = msgs.obstacle_key(obstacles)
+        self._obstacle_key = msgs.obstacle_key(o for o in obstacles if not isinstance(o, MeshObstacle))
         self.mode = msgs.MODE_IDLE
         self.callback_errors = 0
         self.refused_messages = 0  # odometry, goals and obstacle lists refused
@@ -372,7 +386,7 @@ class ControllerNode(guard.Warnings, prm.ParameterNode):
             return
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            self.controller.set_obstacles(obstacles)
+            self.controller.set_obstacles(self._meshes + tuple(obstacles))
         self._forward(caught)
         self._obstacle_key = key
         self.get_logger().info(f"{len(obstacles)} obstacles from {self.params.obstacles_topic}")
