@@ -186,14 +186,23 @@ def seafloor_kernel(world: World, points: wp.array(dtype=wp.vec3), out: wp.array
 
 
 @wp.kernel
-def mesh_distance_kernel(mesh: wp.uint64, points: wp.array(dtype=wp.vec3), max_distance: float,
+def mesh_unsigned_kernel(mesh: wp.uint64, points: wp.array(dtype=wp.vec3), max_distance: float,
                          out: wp.array(dtype=float)):  # fmt: skip
-    """Exact signed distance (m) from each point to the mesh's triangles, negative inside (the
-    generalised winding number above 0.5); ``max_distance`` where none is that close."""
+    """Exact distance (m) from each point to the mesh's triangles (closest point); ``max_distance``
+    where none is that close."""
     i = wp.tid()
     p = points[i]
-    q = wp.mesh_query_point_sign_winding_number(mesh, p, max_distance, 2.0, 0.5)
+    q = wp.mesh_query_point_no_sign(mesh, p, max_distance)
     d = max_distance
     if q.result:
-        d = wp.length(p - wp.mesh_eval_position(mesh, q.face, q.u, q.v)) * q.sign
+        d = wp.length(p - wp.mesh_eval_position(mesh, q.face, q.u, q.v))
     out[i] = d
+
+
+@wp.kernel
+def mesh_sign_kernel(mesh: wp.uint64, points: wp.array(dtype=wp.vec3), max_distance: float,
+                     out: wp.array(dtype=float)):  # fmt: skip
+    """-1 inside the mesh (its generalised winding number above 0.5), +1 outside."""
+    i = wp.tid()
+    q = wp.mesh_query_point_sign_winding_number(mesh, points[i], max_distance, 2.0, 0.5)
+    out[i] = wp.where(q.result, q.sign, 1.0)

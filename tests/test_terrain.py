@@ -306,3 +306,12 @@ def test_terrain_survey_is_generated_and_scaled():
     np.testing.assert_allclose(blue.seafloor.heights - blue.seafloor.heights[0, 0], s * (h.heights - h.heights[0, 0]),
                                atol=1e-9)  # fmt: skip
     assert rex.current == pytest.approx((0.0, 0.2, 0.0))
+
+
+def test_terrain_script_prints_the_table_and_the_targets(tmp_path, monkeypatch, capsys):
+    from scripts import SHORT, run_script
+
+    assert run_script("terrain.py", [*SHORT, "--out", str(tmp_path)], monkeypatch) == 0
+    text = (tmp_path / "terrain_rexrov2.md").read_text()
+    assert "| terrain-survey | 0 |" in text and "| harbour |" in text
+    assert "altitude rms <= 0.3 m:" in text and "final error <= 0.05 m:" in text

@@ -44,17 +44,32 @@ def _warp_mesh(vertices: np.ndarray, faces: np.ndarray) -> wp.Mesh:
                    support_winding_number=True)  # fmt: skip
 
 
+def _query(kernel, mesh: wp.Mesh, points: np.ndarray, max_distance: float) -> np.ndarray:
+    out = wp.zeros(len(points), dtype=float, device="cpu")
+    if len(points):
+        wp.launch(kernel, dim=len(points), device="cpu",
+                  inputs=[mesh.id, wp.array(points.astype(np.float32), dtype=wp.vec3, device="cpu"), float(max_distance)],
+                  outputs=[out])  # fmt: skip
+    return out.numpy().astype(np.float64)
+
+
+def unsigned_distance(mesh: wp.Mesh, points, max_distance: float = 1e6) -> np.ndarray:
+    """Exact distance (m) from points (N, 3) to the triangles of ``mesh``."""
+    return _query(kterrain.mesh_unsigned_kernel, mesh, np.asarray(points, dtype=np.float64).reshape(-1, 3), max_distance)
+
+
+def winding_sign(mesh: wp.Mesh, points, max_distance: float = 1e6) -> np.ndarray:
+    """-1 for points (N, 3) inside ``mesh`` (generalised winding number > 0.5), +1 outside; about ten
+    times the cost of :func:`unsigned_distance` per point (measured on the harbour's pier)."""
+    return _query(kterrain.mesh_sign_kernel, mesh, np.asarray(points, dtype=np.float64).reshape(-1, 3), max_distance)
+
+
 def signed_distance(mesh: wp.Mesh, points, max_distance: float = 1e6) -> np.ndarray:
     """Exact distance (m) from points (..., 3) to the triangles of ``mesh``, negative inside (the
     winding number's sign)."""
     p = np.asarray(points, dtype=np.float64)
     flat = p.reshape(-1, 3)
-    out = wp.zeros(len(flat), dtype=float, device="cpu")
-    if len(flat):
-        wp.launch(kterrain.mesh_distance_kernel, dim=len(flat), device="cpu",
-                  inputs=[mesh.id, wp.array(flat.astype(np.float32), dtype=wp.vec3, device="cpu"), float(max_distance)],
-                  outputs=[out])  # fmt: skip
-    return out.numpy().astype(np.float64).reshape(p.shape[:-1])
+    return (unsigned_distance(mesh, flat, max_distance) * winding_sign(mesh, flat, max_distance)).reshape(p.shape[:-1])
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -161,8 +176,28 @@ def bake(vertices: np.ndarray, faces: np.ndarray, cell: float, padding: float, s
                          f"{MAX_GRID_POINTS} samples allowed; use a larger cell")  # fmt: skip
     checks.memory(f"{source}: distance grid ({n[0]} x {n[1]} x {n[2]})", 4 * total, device)
     k, j, i = np.meshgrid(np.arange(n[2]), np.arange(n[1]), np.arange(n[0]), indexing="ij")
-    pts = lo + cell * np.stack([i, j, k], -1)
-    values = signed_distance(_warp_mesh(vertices, faces), pts, max_distance=float(np.linalg.norm(n * cell)) + 1.0)
+    pts = (lo + cell * np.stack([i, j, k], -1)).reshape(-1, 3)
+    mesh = _warp_mesh(vertices, faces)
+    reach = float(np.linalg.norm(n * cell)) + 1.0
+    dist = unsigned_distance(mesh, pts, reach).reshape(n[::-1])
+    # The sign by winding number only where it can change: two neighbours both farther than half a cell
+    # from the surface have no surface between them, and for a closed mesh the winding number changes
+    # only across the surface, so the sign is constant over each connected region of such samples (one
+    # query each); the samples within half a cell are queried one by one. A mesh with holes (its winding
+    # number also changes through them): every sample is queried.
+    import scipy.ndimage
+
+    free = dist > 0.5 * cell if mesh_is_watertight(faces) else np.zeros(dist.shape, dtype=bool)
+    labels, regions = scipy.ndimage.label(free)
+    sign = np.ones(total)
+    near = ~free.ravel()
+    sign[near] = winding_sign(mesh, pts[near], reach)
+    if regions:
+        first = scipy.ndimage.minimum_position(np.arange(total).reshape(n[::-1]), labels, np.arange(1, regions + 1))
+        seeds = np.array([np.ravel_multi_index(ix, n[::-1]) for ix in first])
+        per_region = np.concatenate([[1.0], winding_sign(mesh, pts[seeds], reach)])
+        sign[~near] = per_region[labels.ravel()[~near]]
+    values = dist * sign.reshape(n[::-1])
     return DistanceGrid(values, lo, cell, source=f"{source} (baked)")
 
 
@@ -289,7 +324,19 @@ class MeshObstacle(Shape):
             raise ValueError(f"{where}: {exc}") from None
 
     def distance(self, points) -> np.ndarray:
-        return signed_distance(self._mesh, points)
+        """Exact distance (m) to the triangles, negative inside: the sign of the baked grid where its
+        value is farther from zero than a cell (its error is below half a cell), outside its box
+        positive, else by winding number."""
+        p = np.asarray(points, dtype=np.float64)
+        flat = p.reshape(-1, 3)
+        g = self.grid  # baked with the winding number's sign (sample by sample for a mesh with holes)
+        d = unsigned_distance(self._mesh, flat, float(np.linalg.norm(g.upper - g.lower)) + 1e3)
+        inside_box = np.all((flat >= g.lower) & (flat <= g.upper), axis=1)
+        coarse = np.where(inside_box, g.sample(flat), np.inf)
+        sign = np.sign(coarse)
+        unsure = np.abs(coarse) <= g.cell
+        sign[unsure] = winding_sign(self._mesh, flat[unsure])
+        return (d * sign).reshape(p.shape[:-1])
 
     def pack(self):
         raise TypeError("a MeshObstacle is sampled from its distance grid, not packed as an analytic shape")

@@ -21,6 +21,7 @@ import warp as wp
 from . import checks, files
 from .kernels import terrain as kterrain
 
+GRID_NEIGHBOURS = 8  # scattered XYZ points: the points a cell's height is fitted to
 MAX_CELLS = 1 << 26  # heights in one map (256 MiB of float32); the device's free memory is checked too
 SEAFLOOR_SUFFIXES = (".npy", ".npz", ".xyz", ".tif", ".tiff")
 SEAFLOOR_COLOR = (150, 120, 80)
@@ -177,9 +178,10 @@ def _check_size(shape, p, device) -> None:
 
 
 def _xyz(text: str, p: pathlib.Path, cell: float | None) -> tuple[np.ndarray, np.ndarray, float]:
-    """(heights, origin, cell) of XYZ points: a complete lattice as it is, scattered points linearly
-    interpolated (Delaunay) onto a grid of ``cell`` over their bounding box, cells outside their
-    convex hull taking the nearest point's height."""
+    """(heights, origin, cell) of XYZ points: a complete lattice as it is, scattered points gridded
+    on ``cell`` over their bounding box, each cell's height from the plane fitted (least squares,
+    weights 1 / distance^2) through its :data:`GRID_NEIGHBOURS` nearest points: exact on planar
+    ground, and the inverse-distance mean where those points are collinear."""
     rows = [ln.replace(",", " ").split() for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
     if not rows:
         raise ValueError(f"seafloor file {p} holds no points")
@@ -204,7 +206,7 @@ def _xyz(text: str, p: pathlib.Path, cell: float | None) -> tuple[np.ndarray, np
             return h, np.array([xs[0], ys[0]]), float(step)
     if cell is None:
         raise ValueError(f"seafloor file {p}: the points are not a complete square lattice; give a cell (m) to grid them on")
-    import scipy.interpolate
+    import scipy.spatial
 
     lo, hi = pts[:, :2].min(axis=0), pts[:, :2].max(axis=0)
     n = np.floor((hi - lo) / cell).astype(int) + 1
@@ -212,14 +214,26 @@ def _xyz(text: str, p: pathlib.Path, cell: float | None) -> tuple[np.ndarray, np
         raise ValueError(f"seafloor file {p}: the points span less than two cells of {cell:g} m")
     if n[0] * n[1] > MAX_CELLS:
         raise ValueError(f"seafloor file {p}: {n[1]} x {n[0]} cells of {cell:g} m exceed the {MAX_CELLS} allowed")
+    if len(pts) < 3:
+        raise ValueError(f"seafloor file {p}: at least 3 points are needed to grid them, got {len(pts)}")
     gx, gy = np.meshgrid(lo[0] + cell * np.arange(n[0]), lo[1] + cell * np.arange(n[1]))
-    try:
-        h = scipy.interpolate.griddata(pts[:, :2], pts[:, 2], (gx, gy), method="linear")
-    except Exception as exc:  # qhull: all points on a line, too few points
-        raise ValueError(f"seafloor file {p}: the points cannot be gridded ({str(exc).splitlines()[0]})") from None
-    holes = ~np.isfinite(h)
-    if holes.any():
-        h[holes] = scipy.interpolate.griddata(pts[:, :2], pts[:, 2], (gx[holes], gy[holes]), method="nearest")
+    q = np.column_stack([gx.ravel(), gy.ravel()])
+    h = np.empty(len(q))
+    tree = scipy.spatial.cKDTree(pts[:, :2])
+    k = min(GRID_NEIGHBOURS, len(pts))
+    for start in range(0, len(q), 1 << 16):  # the plane through each cell's nearest points, in blocks
+        qb = q[start : start + (1 << 16)]
+        dist, idx = tree.query(qb, k=k)
+        d = pts[idx, :2] - qb[:, None, :]
+        w = 1.0 / (dist**2 + (1e-6 * cell) ** 2)
+        a = np.concatenate([d, np.ones(d.shape[:2] + (1,))], axis=2)
+        ata = np.einsum("mk,mki,mkj->mij", w, a, a)
+        atz = np.einsum("mk,mki,mk->mi", w, a, pts[idx, 2])
+        ok = np.linalg.cond(ata) < 1e10
+        hb = np.sum(w * pts[idx, 2], axis=1) / np.sum(w, axis=1)  # inverse-distance weights where the plane is degenerate
+        hb[ok] = np.linalg.solve(ata[ok], atz[ok][..., None])[:, 2, 0]
+        h[start : start + len(qb)] = hb
+    h = h.reshape(gx.shape)
     return h, lo, float(cell)
 
 
@@ -294,7 +308,8 @@ def load_seafloor(path, *, origin=None, cell=None, device="cpu") -> Seafloor:
     ``.npy``: a 2-D array of heights; ``origin`` (world x, y of element [0, 0]) and ``cell`` are
     required. ``.npz``: the array ``heights`` (or its only array), with optional arrays ``origin`` and
     ``cell`` that the arguments override. ``.xyz``: lines of ``x y z`` (spaces or commas, ``#``
-    comments): a complete square lattice as it is, scattered points gridded on ``cell``;
+    comments): a complete square lattice as it is, scattered points gridded on ``cell`` (a local
+    plane through the nearest points);
     ``origin`` shifts the points. ``.tif``/``.tiff`` (the ``maps`` extra): a single-band GeoTIFF in
     projected metres (a geographic CRS is refused), origin and cell from its geotransform;
     ``origin`` shifts it into the world frame (world = projected + origin), ``cell`` is refused.

@@ -1,0 +1,68 @@
+"""The seafloor and structures: terrain-survey (a lawnmower at 2 m altitude over a generated seabed
+with a ridge, across a current) and harbour (a goal under a pier's deck, between its piles, beside a
+quay wall) for MPPI, against the targets scaled with the vehicle.
+
+    python scenarios/terrain.py [--tasks terrain-survey harbour] [--vehicle NAME|FILE] [--device cpu]
+        [--seed 0] [--duration S] [--out DIR] [--record DIR]
+
+One row per task: seafloor contacts and collisions, the lowest point of the hull above the bottom
+(m), the altitude RMS error (m, past the first 5 % of the path), the horizontal cross-track RMS
+error (m), completion, the final error (m), the hull's clearance from the structures (exact mesh
+distances, m) and the median command time; then each target of issue 22 scaled by the scene's scale
+s (the built-ins' docstrings) and whether the run meets it.
+"""
+
+import sys
+
+from warp_mppi import vehicles
+from warp_mppi.experiments import get_scenario
+from warp_mppi.experiments.scenario import REFERENCE_SIZE
+from warp_mppi.experiments.study import emit, main_guard, markdown_table, run_cases, script_parser
+
+TASKS = ("terrain-survey", "harbour")
+
+
+def targets(task: str, m: dict, s: float) -> list[str]:
+    """The issue's targets (RexROV2 figures times s) and whether ``m`` meets each."""
+    ok = lambda b: "yes" if b else "NO"  # noqa: E731
+    le = lambda v, bound: ok(v is not None and v <= bound)  # noqa: E731 (None: not measured, e.g. a short run)
+    if task == "terrain-survey":
+        return [f"no seafloor contact: {ok(m['seafloor_contacts'] == 0)}",
+                f"altitude rms <= {0.3 * s:.3g} m: {le(m['altitude_rms_error'], 0.3 * s)}",
+                f"cross-track rms <= {0.15 * s:.3g} m: {le(m['cross_track_rms_error'], 0.15 * s)}",
+                f"completed: {ok(m['completed'])}"]  # fmt: skip
+    return [f"final error <= {0.05 * s:.3g} m: {le(m['final_error'], 0.05 * s)}",
+            f"hull clear of structures and bottom: {ok(m['collisions'] == 0)}"]  # fmt: skip
+
+
+def main(argv=None) -> int:
+    p = script_parser(__doc__)
+    p.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS, help="scenes to run (default both)")
+    args = p.parse_args(argv)
+    vehicle = args.vehicle or "rexrov2"
+    s = float(max(vehicles.load(vehicle).hull.size / REFERENCE_SIZE))
+    cases = [{"scenario_name": t, "controller": "mppi", "buoyancy": "neutral"} for t in args.tasks]
+    table = f"terrain_{vehicle.replace('/', '_')}"
+    rows, checks = [], []
+    for case, r in run_cases(args, cases, stem=lambda c: c["scenario_name"], tables=[table]):
+        task = case["scenario_name"]
+        if r.error is not None:
+            print(f"terrain: {task} failed: {r.error}", file=sys.stderr)
+            rows.append([task, f"failed: {r.error}", *["-"] * 8])
+            continue
+        m = r.metrics
+        done = "-" if m["completed"] is None else ("yes" if m["completed"] else "no")
+        rows.append([task, m["seafloor_contacts"], m["collisions"], m["min_altitude"], m["altitude_rms_error"],
+                     m["cross_track_rms_error"], done, m["final_error"], m["min_hull_clearance"],
+                     m["compute_ms"]["p50"]])  # fmt: skip
+        checks.append(f"- {task}: " + "; ".join(targets(task, m, s)))
+    header = ["task", "seafloor contacts", "collisions", "min altitude (m)", "altitude rms (m)",
+              "cross-track rms (m)", "completed", "final error (m)", "min hull clearance (m)", "command p50 (ms)"]  # fmt: skip
+    sc = get_scenario(args.tasks[0], vehicle=vehicle)
+    emit(args, table, f"{sc.vehicle}, scene scale s = {s:.3g}\n\n" + markdown_table(header, rows) + "\n\n"
+         + "\n".join(checks))  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    main_guard(main)
