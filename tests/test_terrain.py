@@ -68,6 +68,7 @@ def _point_controller(floor, rollout, **kw):
     return MPPIController(cfg, rexrov2("controller"), make_goal([6.0, 0.0, -53.0]), seafloor=floor)
 
 
+@pytest.mark.filterwarnings("ignore:MPPI. no sampled trajectory:RuntimeWarning")  # some commands: all collide
 def test_samples_that_touch_the_bottom_collide_in_both_rollouts():
     """The point body (radius 0.5 m with its margin): a sample collides at the first step whose
     position is within 0.5 m of the seafloor (NumPy distance), and the lanes rollout gives the scalar
@@ -89,6 +90,7 @@ def test_samples_that_touch_the_bottom_collide_in_both_rollouts():
     np.testing.assert_array_equal(collided[clear], (gap <= 0).any(axis=1)[clear])
 
 
+@pytest.mark.filterwarnings("ignore:MPPI. no sampled trajectory:RuntimeWarning")  # some commands: all collide
 def test_the_vehicle_spheres_collide_with_the_bottom_in_both_rollouts():
     floor = rough_floor(depth=-53.6)
     ctls = [MPPIController(MPPIConfig(samples=300, cpu_rollout=r), rexrov2("controller"), GOAL, seafloor=floor)
