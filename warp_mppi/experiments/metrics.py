@@ -115,6 +115,10 @@ def summary_line(result) -> str:
                    f"speed {num(m['along_track_speed_mean'], '.3f', ' m/s')}, {done}, ")  # fmt: skip
     if m.get("reference_rms_error") is not None:
         mission += f"reference rms {m['reference_rms_error']:.3f} m, "
+    if m.get("min_altitude") is not None:
+        rms = m.get("altitude_rms_error")
+        mission += (f"hull above the seafloor {m['min_altitude']:.2f} m at least, {m['seafloor_contacts']} contacts, "
+                    + ("" if rms is None else f"altitude rms {rms:.3f} m, "))  # fmt: skip
     return (
         f"{result.scenario} [{result.vehicle}, {result.buoyancy}] {result.controller}: {mission}final error "
         f"{num(m['final_error'], '.3f', ' m')}, response ({rts}), overshoot {num(ov, '.3f', ' m')}, steady z "
