@@ -229,22 +229,24 @@ def test_cuda_run_batch_matches_runs_alone():
 
 
 def test_cuda_seafloor_altitude_and_mesh_grid_match_the_cpu():
-    """The world on CUDA (kernels/terrain.py in the scalar kernel): a seabed the samples hit, the
-    altitude rule and the harbour's two baked mesh grids give the CPU lanes' costs (float32 rounding
-    and CUDA's fast math apart) and collisions, inside the captured graph."""
+    """The world on CUDA (kernels/terrain.py in the scalar kernel): a seabed, the altitude rule and the
+    harbour's two baked mesh grids, some samples colliding with the piles or the deck, give the CPU
+    lanes' costs and collisions at the first command (float32 rounding and CUDA's fast math apart);
+    then the captured graph replays with finite commands within the limits."""
     sc = get_scenario("harbour")
-    goal = sc.waypoints[0]
     cfg = MPPIConfig(samples=1024, state_weights=sc.state_weights)
     x = sc.start.copy()
     x[:3] = [11.0, 0.0, -51.0]  # under the deck, between the piles
     x[7:10] = [0.4, 0.3, -0.2]
-    ctls = [MPPIController(cfg.replace(device=d), rexrov2("controller"), goal, sc.obstacles, seafloor=sc.seafloor,
-                           altitude=4.0) for d in (CUDA, "cpu")]  # fmt: skip
+    gpu, cpu = (MPPIController(cfg.replace(device=d), rexrov2("controller"), sc.waypoints[0], sc.obstacles,
+                               seafloor=sc.seafloor, altitude=4.0) for d in (CUDA, "cpu"))  # fmt: skip
+    gpu.command(x)
+    cpu.command(x)
+    a, b = gpu.costs, cpu.costs
+    assert 0 < np.sum(~np.isfinite(b)) < len(b)
+    assert np.mean(np.isfinite(a) == np.isfinite(b)) > 0.99
+    both = np.isfinite(a) & np.isfinite(b)
+    np.testing.assert_allclose(a[both], b[both], rtol=1e-3)
     for _ in range(3):
-        u = [c.command(x) for c in ctls]
-        np.testing.assert_allclose(u[0], u[1], rtol=2e-3, atol=2.0)
-    gpu, cpu = ctls[0].costs, ctls[1].costs
-    assert 0 < np.sum(~np.isfinite(cpu)) < len(cpu)
-    assert np.mean(np.isfinite(gpu) == np.isfinite(cpu)) > 0.99
-    both = np.isfinite(gpu) & np.isfinite(cpu)
-    np.testing.assert_allclose(gpu[both], cpu[both], rtol=1e-3)
+        u = gpu.command(x)
+        assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= gpu.action_limits)

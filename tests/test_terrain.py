@@ -317,3 +317,18 @@ def test_terrain_script_prints_the_table_and_the_targets(tmp_path, monkeypatch, 
     text = (tmp_path / "terrain_rexrov2.md").read_text()
     assert "| terrain-survey | 0 |" in text and "| harbour |" in text
     assert "altitude rms <= 0.3 m:" in text and "final error <= 0.05 m:" in text
+
+
+def test_a_batch_shares_the_seafloor_and_equals_the_runs_alone():
+    from warp_mppi.experiments import make_controller, run, run_batch
+
+    sc = get_scenario("terrain-survey", duration=1.0)
+    cfg = MPPIConfig(samples=64, horizon=8, state_weights=sc.state_weights, dt=sc.control_period)
+    other = sc.replace(altitude=3.0)
+    batch = run_batch([sc, other], configs=[cfg, cfg])
+    for result, scenario in zip(batch, (sc, other)):
+        alone = run(scenario, make_controller("mppi", scenario, config=cfg))
+        np.testing.assert_array_equal(result.states, alone.states)
+        assert result.metrics["min_altitude"] == alone.metrics["min_altitude"]
+    with pytest.raises(ValueError, match=r"scenarios\[1\].seafloor differs .* share one seafloor"):
+        run_batch([sc, get_scenario("harbour", duration=1.0)], configs=[cfg, cfg])
