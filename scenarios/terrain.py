@@ -9,12 +9,18 @@ One row per task: seafloor contacts and collisions, the lowest point of the hull
 (m), the altitude RMS error (m, past the first 5 % of the path), the horizontal cross-track RMS
 error (m), completion, the final error (m), the hull's clearance from the structures (exact mesh
 distances, m) and the median command time; then each target of issue 22 scaled by the scene's scale
-s (the built-ins' docstrings) and whether the run meets it.
+s (the built-ins' docstrings) and whether the run meets it, and for terrain-survey how much of the
+asked altitude the collision body (with the default margin) allows along the flown track
+(warp_mppi.terrain.Seafloor.least_altitude): the RMS of the shortfall bounds the altitude error
+from below for any controller that keeps the body clear at the run's attitudes.
 """
 
 import sys
 
+import numpy as np
+
 from warp_mppi import vehicles
+from warp_mppi.control.mppi import COLLISION_MARGIN_FRACTION
 from warp_mppi.experiments import get_scenario
 from warp_mppi.experiments.scenario import REFERENCE_SIZE
 from warp_mppi.experiments.study import emit, main_guard, markdown_table, run_cases, script_parser
@@ -55,7 +61,16 @@ def main(argv=None) -> int:
         rows.append([task, m["seafloor_contacts"], m["collisions"], m["min_altitude"], m["altitude_rms_error"],
                      m["cross_track_rms_error"], done, m["final_error"], m["min_hull_clearance"],
                      m["compute_ms"]["p50"]])  # fmt: skip
-        checks.append(f"- {task}: " + "; ".join(targets(task, m, s)))
+        line = f"- {task}: " + "; ".join(targets(task, m, s))
+        sc = get_scenario(task, vehicle=vehicle)
+        if sc.altitude is not None:
+            v = sc.controller_vehicle()
+            margin = COLLISION_MARGIN_FRACTION * float(v.hull.size[0])
+            body = np.array([[*b.center, b.radius + margin] for b in v.collision_spheres])
+            short = np.maximum(0.0, sc.seafloor.least_altitude(r.states, body) - sc.altitude)
+            line += (f"; the collision body with its margin needs more than {sc.altitude:.3g} m at "
+                     f"{100 * np.mean(short > 0):.0f} % of the states, RMS shortfall {np.sqrt(np.mean(short**2)):.3f} m")  # fmt: skip
+        checks.append(line)
     header = ["task", "seafloor contacts", "collisions", "min altitude (m)", "altitude rms (m)",
               "cross-track rms (m)", "completed", "final error (m)", "min hull clearance (m)", "command p50 (ms)"]  # fmt: skip
     sc = get_scenario(args.tasks[0], vehicle=vehicle)

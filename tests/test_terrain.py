@@ -332,3 +332,12 @@ def test_a_batch_shares_the_seafloor_and_equals_the_runs_alone():
         assert result.metrics["min_altitude"] == alone.metrics["min_altitude"]
     with pytest.raises(ValueError, match=r"scenarios\[1\].seafloor differs .* share one seafloor"):
         run_batch([sc, get_scenario("harbour", duration=1.0)], configs=[cfg, cfg])
+
+
+def test_least_altitude_of_a_level_body_over_a_slope():
+    """Over the plane z = -50 + 0.5 x, a level sphere of radius 1 (with its margin) 0.4 m below and
+    0.6 m ahead of the reference point touches when the point is h(x) + 0.3 + 1.118 + 0.4 up."""
+    slope = Seafloor(np.array([[-60.0, -40.0]] * 2), origin=(-20.0, -10.0), cell=40.0)
+    states = np.array([make_goal([x, 0.0, -45.0]) for x in (-2.0, 0.0, 3.0)])
+    want = 0.5 * 0.6 + np.sqrt(1.25) + 0.4
+    np.testing.assert_allclose(slope.least_altitude(states, [[0.6, 0.0, -0.4, 1.0]]), want, atol=1e-12)

@@ -125,6 +125,21 @@ class Seafloor:
         return (self.shape == other.shape and self.cell == other.cell and np.array_equal(self.origin, other.origin)
                 and np.array_equal(self.heights, other.heights))  # fmt: skip
 
+    def least_altitude(self, states, spheres) -> np.ndarray:
+        """(N,) the least height (m) of the reference point above the seafloor at which every sphere
+        of ``spheres`` (n, 4: centre in the body frame, radius with any margin) clears the seafloor as
+        the rollouts measure it (the tangent plane under its centre), for states (N, 13) moved
+        vertically with their attitude kept: what an altitude asked below it cannot give."""
+        x = np.asarray(states, dtype=np.float64)
+        b = np.asarray(spheres, dtype=np.float64)
+        q = x[:, 3:7] / np.linalg.norm(x[:, 3:7], axis=1, keepdims=True)
+        qv, w = q[:, None, :3], q[:, None, 3:]
+        t = 2.0 * np.cross(qv, np.broadcast_to(b[:, :3], (len(x), len(b), 3)))
+        off = b[:, :3] + w * t + np.cross(qv, t)  # (N, n, 3) the centres relative to the reference point
+        h, gx, gy = _bilinear(self.heights, self.origin, self.cell, x[:, None, 0] + off[..., 0], x[:, None, 1] + off[..., 1])
+        z = h + b[:, 3] * np.sqrt(1.0 + gx**2 + gy**2) - off[..., 2]  # the reference point's z at which each touches
+        return np.max(z, axis=1) - self.height(x[:, 0], x[:, 1])
+
     def nbytes(self) -> int:
         """Device memory (bytes) of the map in the rollout (float32)."""
         return 4 * self.heights.size
