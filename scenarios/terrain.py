@@ -68,8 +68,9 @@ def main(argv=None) -> int:
             margin = COLLISION_MARGIN_FRACTION * float(v.hull.size[0])
             body = np.array([[*b.center, b.radius + margin] for b in v.collision_spheres])
             short = np.maximum(0.0, sc.seafloor.least_altitude(r.states, body) - sc.altitude)
+            rms = float(np.sqrt(np.mean(short**2)))
             line += (f"; the collision body with its margin needs more than {sc.altitude:.3g} m at "
-                     f"{100 * np.mean(short > 0):.0f} % of the states, RMS shortfall {np.sqrt(np.mean(short**2)):.3f} m")  # fmt: skip
+                     f"{100 * np.mean(short > 0):.0f} % of the states, RMS shortfall {rms:.3f} m")  # fmt: skip
         checks.append(line)
     header = ["task", "seafloor contacts", "collisions", "min altitude (m)", "altitude rms (m)",
               "cross-track rms (m)", "completed", "final error (m)", "min hull clearance (m)", "command p50 (ms)"]  # fmt: skip

@@ -15,7 +15,7 @@ from warp_mppi.kernels import terrain as kterrain
 from warp_mppi.obstacles import clearance
 from warp_mppi.state import make_goal
 from warp_mppi.structures import (
-    DistanceGrid, MeshObstacle, box_mesh, load_distance_grid, merge_meshes, prism_mesh, signed_distance,
+    DistanceGrid, MeshObstacle, box_mesh, load_distance_grid, merge_meshes, prism_mesh,
 )  # fmt: skip
 from warp_mppi.terrain import WorldBuffers
 

@@ -737,8 +737,9 @@ class _MPPIBase:
         reach = float(np.max(body[:, 3]))
         for m in meshes:
             if m.grid.padding < reach:
-                raise ValueError(f"{m.source}: its distance grid is padded by {m.grid.padding:.3g} m, less than the largest "
-                                 f"collision sphere with its margin ({reach:.3g} m); bake it with padding >= {reach:.3g}")  # fmt: skip
+                raise ValueError(f"{m.source}: its distance grid is padded by {m.grid.padding:.3g} m, less than the "
+                                 f"largest collision sphere with its margin ({reach:.3g} m); bake it with padding "
+                                 f">= {reach:.3g}")  # fmt: skip
         return meshes
 
     def _write_obstacles(self, env: int, obstacles) -> None:

@@ -127,8 +127,8 @@ class Scenario:
             set_("altitude", float(check_altitudes(self.altitude, 1, self.seafloor)[0]))
         if self.seafloor is not None:
             hull = plant.hull
-            corners = hull.center + hull.size / 2 * np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)])
-            low = float(np.min(self.seafloor.altitude(self.start[:3] + corners @ rotation_matrix(self.start[3:7]).T)))
+            points = box_surface_points(hull.size, hull.center)  # as the min_altitude metric
+            low = float(np.min(self.seafloor.altitude(self.start[:3] + points @ rotation_matrix(self.start[3:7]).T)))
             if low <= 0.0:
                 raise ValueError(f"start {self.start[:3].tolist()} puts the hull {-low:.3g} m below the seafloor "
                                  f"({self.seafloor.source}); start above it")  # fmt: skip
