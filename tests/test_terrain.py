@@ -3,6 +3,7 @@ reference, collisions with the bottom in both CPU rollouts, the altitude rule, m
 terrain-survey built-in."""
 
 import json
+import warnings
 
 import numpy as np
 import pytest
@@ -69,6 +70,7 @@ def _point_controller(floor, rollout, **kw):
 
 
 @pytest.mark.filterwarnings("ignore:MPPI. no sampled trajectory:RuntimeWarning")  # some commands: all collide
+@pytest.mark.filterwarnings("ignore:MPPI. the goal position:RuntimeWarning")  # a goal in the ridge, on purpose
 def test_samples_that_touch_the_bottom_collide_in_both_rollouts():
     """The point body (radius 0.5 m with its margin): a sample collides at the first step whose
     position is within 0.5 m of the seafloor (NumPy distance), and the lanes rollout gives the scalar
@@ -127,7 +129,7 @@ def test_altitude_over_a_flat_bottom_is_the_goal_at_that_depth():
 def test_altitude_is_evaluated_under_each_sample():
     """Over a slope, the altitude rule gives each sample the depth under its own position: the costs
     differ from any single goal depth, and a batch's environments keep their own altitudes."""
-    slope = Seafloor(np.array([[-60.0, -50.0]] * 2), origin=(-10.0, -10.0), cell=20.0)  # dz/dx = 0.5
+    slope = Seafloor(np.array([[-62.0, -52.0]] * 2), origin=(-10.0, -10.0), cell=20.0)  # dz/dx = 0.5
     batch = MPPIBatch(MPPIConfig(samples=128), rexrov2("controller"), [GOAL, GOAL], seafloor=slope, altitude=[3.0, None])
     np.testing.assert_array_equal(np.isnan(batch.altitudes), [False, True])
     batch.command([START, START])
@@ -139,7 +141,7 @@ def test_altitude_is_evaluated_under_each_sample():
     np.testing.assert_array_equal(lanes.command(START), scalar.command(START))
     np.testing.assert_array_equal(lanes.costs, scalar.costs)
     np.testing.assert_array_equal(lanes.costs, batch.costs[0])
-    flat_goal = MPPIController(MPPIConfig(samples=128), rexrov2("controller"), make_goal([8.0, 0.0, -52.0]))
+    flat_goal = MPPIController(MPPIConfig(samples=128), rexrov2("controller"), make_goal([8.0, 0.0, -54.0]))
     flat_goal.command(START)
     assert not np.allclose(batch.costs[0], flat_goal.costs, rtol=1e-3)
 
@@ -341,3 +343,15 @@ def test_least_altitude_of_a_level_body_over_a_slope():
     states = np.array([make_goal([x, 0.0, -45.0]) for x in (-2.0, 0.0, 3.0)])
     want = 0.5 * 0.6 + np.sqrt(1.25) + 0.4
     np.testing.assert_allclose(slope.least_altitude(states, [[0.6, 0.0, -0.4, 1.0]]), want, atol=1e-12)
+
+
+def test_a_goal_in_the_seafloor_is_told_unless_an_altitude_replaces_its_depth():
+    flat = Seafloor(np.full((10, 12), -52.0), origin=(-20.0, -20.0), cell=5.0)
+    with pytest.warns(RuntimeWarning, match="inside an obstacle or the seafloor"):
+        low = MPPIController(MPPIConfig(samples=16), rexrov2("controller"), make_goal([8.0, 0.0, -51.5]), seafloor=flat)
+    assert low.goal_in_obstacle
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        held = MPPIController(MPPIConfig(samples=16), rexrov2("controller"), make_goal([8.0, 0.0, -51.5]),
+                              seafloor=flat, altitude=3.0)  # fmt: skip
+    assert not held.goal_in_obstacle

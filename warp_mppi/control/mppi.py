@@ -506,7 +506,7 @@ class _MPPIBase:
         self.n_envs = E = len(goals)
         self.device = dev = resolve_device(cfg.device)
         self.seafloor = check_seafloor(seafloor)
-        altitudes = check_altitudes(altitude, E, self.seafloor)
+        self._altitudes = altitudes = check_altitudes(altitude, E, self.seafloor)
         self._model = pack_vehicle(vehicle)
         K, T = cfg.samples, cfg.horizon
         if dev.is_cuda and T + 1 > 1024:
@@ -660,7 +660,6 @@ class _MPPIBase:
             self._write_obstacles(e, obstacles[e])
         if current is not None:
             self._current.write(everyone, current)
-        self._altitudes = altitudes
         self._altitude.write(everyone, altitudes[:, None])
         args = self._rollout_args = rollout.RolloutInputs()
         args.model, args.weights, args.sampling, args.x0 = self._model, self._weights, self._sampling, self._x0
@@ -762,11 +761,14 @@ class _MPPIBase:
         goal = self._goal_states[env]
         centres = goal[:3] + self.collision_spheres[:, :3] @ rotation_matrix(goal[3:7]).T
         gaps = clearance(self._obstacle_items[env], centres) - self.collision_spheres[:, 3]
+        if self.seafloor is not None and not np.isfinite(self._altitudes[env]):  # an altitude replaces the goal's z
+            gaps = np.minimum(gaps, self.seafloor.distance(centres) - self.collision_spheres[:, 3])
         self._goal_in_obstacle[env] = inside = bool(np.min(gaps) <= 0.0)
         if inside:
             warnings.warn(
                 f"{self._label(env)}: the goal position {goal[:3].tolist()} puts the collision body inside an obstacle "
-                f"(or within collision_margin = {self.collision_margin:g} m of one); the vehicle will stop at its boundary",
+                f"or the seafloor (or within collision_margin = {self.collision_margin:g} m of one); the vehicle will "
+                "stop at its boundary",
                 RuntimeWarning,
                 stacklevel=4,
             )
