@@ -3,6 +3,7 @@ reference, collisions with the bottom in both CPU rollouts, the altitude rule, m
 terrain-survey built-in."""
 
 import json
+import sys
 import warnings
 
 import numpy as np
@@ -355,3 +356,18 @@ def test_a_goal_in_the_seafloor_is_told_unless_an_altitude_replaces_its_depth():
         held = MPPIController(MPPIConfig(samples=16), rexrov2("controller"), make_goal([8.0, 0.0, -51.5]),
                               seafloor=flat, altitude=3.0)  # fmt: skip
     assert not held.goal_in_obstacle
+
+
+def test_without_the_maps_extra_numpy_maps_load_and_geotiff_says_what_to_install(tmp_path, monkeypatch):
+    from warp_mppi.structures import MeshObstacle
+
+    monkeypatch.setitem(sys.modules, "tifffile", None)  # import tifffile raises ImportError
+    monkeypatch.setitem(sys.modules, "trimesh", None)
+    np.save(tmp_path / "a.npy", np.zeros((3, 3)))
+    assert load_seafloor(tmp_path / "a.npy", origin=(0, 0), cell=1.0).shape == (3, 3)
+    (tmp_path / "b.tif").write_bytes(b"II*\x00not really")
+    with pytest.raises(ValueError, match=r"b.tif: reading GeoTIFF needs the maps extra \(pip install 'warp_mppi\[maps\]'\)"):
+        load_seafloor(tmp_path / "b.tif")
+    (tmp_path / "m.stl").write_bytes(b"solid m\nendsolid m\n")
+    with pytest.raises(ValueError, match=r"m.stl: reading STL/OBJ needs the maps extra"):
+        MeshObstacle.from_file(tmp_path / "m.stl")
