@@ -414,7 +414,8 @@ class Recorder:
             self._scalars("plots/altitude", k, sim_time, [float(floor.altitude(state[:3])), lowest, asked])
         if self._mission is not None:
             path, window = self._mission
-            s, d = path.track(state[None, :3], window, self._progress)
+            here = state[None, :3] * ([1.0, 1.0, 0.0] if getattr(self.scenario, "altitude", None) is not None else 1.0)
+            s, d = path.track(here, window, self._progress)
             self._progress = float(s[0])
             self._scalars("plots/cross_track", k, sim_time, d)
             point = _reference_point(controller)
@@ -500,11 +501,14 @@ class Recorder:
 
 
 def _tracked_path(scenario):
-    """(path, tracker window) for the cross-track plot of a scenario with a path or trajectory, or None."""
+    """(path, tracker window) for the cross-track plot of a scenario with a path or trajectory, or None;
+    with an altitude (the depth follows the seabed) the path in the horizontal plane, as the metrics."""
     ref = scenario.reference
     if ref is None:
         return None
     path = ref.as_path()
+    if getattr(scenario, "altitude", None) is not None:
+        path = dataclasses.replace(path, points=path.points * [1.0, 1.0, 0.0])
     return path, path.window(float(scenario.plant_vehicle().hull.size[0]))
 
 
