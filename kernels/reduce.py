@@ -269,3 +269,79 @@ def commit_kernel(
     plan[e, t] = smoothed[e, t + 1]
     if t == 0:
         emit_command(smoothed[e, 0], action_scale, out[e], seed, e)
+
+
+ESS_ITERATIONS = wp.constant(16)  # bisection steps of ess_temperature_kernel: lambda to a factor of 1e9^(2^-16) = 1.0003
+ESS_LOG_LOW = wp.constant(-13.815511)  # ln 1e-6: the bracket of the normalised temperature
+ESS_LOG_HIGH = wp.constant(6.9077553)  # ln 1e3
+
+
+@wp.func
+def ess_of(costs: wp.array(dtype=float), lane: int, stride: int, beta: float, scale: float):
+    """This thread's part of (sum w, sum w^2) for w_k = exp(-(S_k - beta) scale) over its strided k."""
+    part_eta = float(0.0)
+    part_sq = float(0.0)
+    for k in range(lane, costs.shape[0], stride):
+        w = unnormalised_weight(costs[k], beta, scale)
+        part_eta += w
+        part_sq += w * w
+    return wp.vec2(part_eta, part_sq)
+
+
+@wp.kernel
+def ess_temperature_kernel(
+    costs: wp.array2d(dtype=float),
+    target: wp.array(dtype=float),
+    normalize: int,
+    stride: int,
+    temperature: wp.array(dtype=float),
+):
+    """Adaptive temperature: for each environment e with ``target[e]`` > 0 (a fraction of K), the
+    lambda_e whose softmin weights over this command's finite costs have ESS = target[e] K, written
+    to ``temperature[e]`` for :func:`weights_kernel`, which runs next (environments with target 0
+    keep their fixed lambda).
+
+    With s_k = (S_k - beta) / (max finite S - beta) in [0, 1] and w_k(l) = exp(-s_k / l), the ESS
+    (sum w)^2 / sum w^2 rises monotonically from the number of minima (l -> 0) to the number of
+    finite costs (l -> inf); ``ESS_ITERATIONS`` bisection steps on ln l over [ln 1e-6, ln 1e3] find
+    l*, and lambda_e = l* (``normalize``) or l* (max S - beta) (raw costs), so that weights_kernel
+    sees the same weights. A target above the finite count gives the bracket's top; an environment
+    with fewer than two distinct finite costs keeps its lambda. Launch with dim = E * stride,
+    block_dim = stride (REDUCE_BLOCK on CUDA, 1 on the CPU). No allocation: it only writes
+    ``temperature``.
+    """
+    i = wp.tid()
+    e = i // stride
+    lane = i - e * stride
+    if target[e] <= 0.0:
+        return
+    n = costs.shape[1]
+    lo = float(wp.inf)
+    hi = float(-wp.inf)
+    for k in range(lane, n, stride):
+        c = costs[e, k]
+        if wp.isfinite(c):
+            lo = wp.min(lo, c)
+            hi = wp.max(hi, c)
+    beta = wp.tile_min(wp.tile(lo))[0]
+    top = wp.tile_max(wp.tile(hi))[0]
+    if not (top > beta):  # no finite cost, or all equal: any lambda gives the same weights
+        return
+    wanted = target[e] * float(n)
+    left = float(ESS_LOG_LOW)
+    right = float(ESS_LOG_HIGH)
+    row = costs[e]
+    for it in range(ESS_ITERATIONS):
+        mid = 0.5 * (left + right)
+        part = ess_of(row, lane, stride, beta, 1.0 / (wp.exp(mid) * (top - beta)))
+        eta = wp.tile_sum(wp.tile(part[0]))[0]
+        sq = wp.tile_sum(wp.tile(part[1]))[0]
+        if eta * eta < wanted * sq:  # ESS < target: a flatter softmin (a larger lambda)
+            left = mid
+        else:
+            right = mid
+    if lane == 0:
+        lam = wp.exp(0.5 * (left + right))
+        if normalize == 0:
+            lam = lam * (top - beta)
+        temperature[e] = lam

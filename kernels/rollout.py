@@ -27,6 +27,8 @@ class Sampling:
     action_scale: wp.spatial_vector  # physical wrench per unit action (N, N m)
     dt: float  # s
     method: int  # integrator id
+    noise_correlation: wp.spatial_vector  # a per axis: eps_t = a eps_t-1 + sqrt(1 - a^2) w_t (0: white)
+    noise_innovation: wp.spatial_vector  # sqrt(1 - a^2) per axis
 
 
 @wp.func
@@ -67,6 +69,16 @@ def sample_noise(seed: int, sample: int, step: int, horizon: int, std: wp.spatia
         # randf is a multiple of 2^-24 in [0, 1 - 2^-24]: q is exact and lies in [-0.5 + 2^-25, 0.5 - 2^-25]
         z[i] = centered_normal_quantile((wp.randf(rng) - 0.5) + 2.9802322e-8)
     return wp.cw_mul(z, std)
+
+
+@wp.func
+def coloured_noise(white: wp.spatial_vector, previous: wp.spatial_vector, sampling: Sampling, step: int):
+    """eps_t of the first-order low-pass (AR(1)) noise of ``sampling``: a eps_t-1 + sqrt(1 - a^2) w_t
+    per axis (a = ``noise_correlation``), from the white draw w_t = ``white`` (std noise_std) and
+    eps_t-1 = ``previous``; eps_0 = w_0, so that every step has the std noise_std. With a = 0 it is
+    ``white`` bit for bit."""
+    gain = wp.where(step == 0, wp.spatial_vector(1.0, 1.0, 1.0, 1.0, 1.0, 1.0), sampling.noise_innovation)
+    return wp.cw_mul(sampling.noise_correlation, previous) + wp.cw_mul(gain, white)
 
 
 @wp.kernel
@@ -185,8 +197,9 @@ def rollout_kernel(args: RolloutInputs, sample_offset: int):
     esc = float(0.0)
     if args.store_positions != 0:
         args.positions[e, k, 0] = state_position(x)
+    eps = wp.spatial_vector()
     for t in range(horizon):
-        eps = sample_noise(s, k, t, horizon, sp.noise_std)
+        eps = coloured_noise(sample_noise(s, k, t, horizon, sp.noise_std), eps, sp, t)
         args.noise[e, t, k] = eps
         g = args.reference[e, t]
         x, step_cost = sample_step(model, w, sp, x, g, args.plan[e, t], eps, c, d, sp.method, has_c)

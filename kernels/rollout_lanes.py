@@ -37,7 +37,7 @@ import warp as wp
 
 from .costs import obstacle_distance, sphere_center, terminal_cost
 from .dynamics import corrected_model, current_flag, model_current, state_position, state_quat, vec13
-from .rollout import ESCAPE_STEP, RolloutInputs, sample_noise, sample_step
+from .rollout import ESCAPE_STEP, RolloutInputs, coloured_noise, sample_noise, sample_step
 from .terrain import altitude_cost, altitude_goal, grid_distance, in_grid, seafloor_distance
 
 LANES = 16  # samples per thread: a multiple of the vector width (8 floats in ymm, 16 in zmm)
@@ -123,7 +123,7 @@ def make_kernel(
         positions = args.positions
         noise = args.noise
         X = lane_states()  # state component i of lane l
-        E = lane_actions()  # noise of the step
+        E = lane_actions()  # noise of the step (of the previous step until it is drawn)
         C = lane_points()  # a body sphere's centre
         total = lane_floats()
         depth = lane_floats()  # the step's largest overlap of a body sphere with an obstacle
@@ -141,7 +141,8 @@ def make_kernel(
             g = args.reference[e, t]
             # the step of every lane: noise, action, integration, stage cost (vectorised)
             for l in range(LANES):
-                eps = sample_noise(s, base + l, t, horizon, sp.noise_std)
+                previous = wp.spatial_vector(E[0, l], E[1, l], E[2, l], E[3, l], E[4, l], E[5, l])
+                eps = coloured_noise(sample_noise(s, base + l, t, horizon, sp.noise_std), previous, sp, t)
                 xl = vec13(
                     X[0, l], X[1, l], X[2, l], X[3, l], X[4, l], X[5, l], X[6, l],
                     X[7, l], X[8, l], X[9, l], X[10, l], X[11, l], X[12, l],

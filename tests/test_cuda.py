@@ -250,3 +250,29 @@ def test_cuda_seafloor_altitude_and_mesh_grid_match_the_cpu():
     for _ in range(3):
         u = gpu.command(x)
         assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= gpu.action_limits)
+
+
+def test_cuda_ess_temperature_holds_its_target_inside_the_graph():
+    v = rexrov2("controller")
+    for target in (0.05, 0.3):
+        cfg = MPPIConfig(samples=4096, temperature_mode="ess", target_ess=target, device=CUDA)
+        graph = MPPIController(cfg, v, GOAL, [Sphere((4.0, 0.5, -50.0), 1.0)])
+        eager = MPPIController(cfg.replace(cuda_graph=False), v, GOAL, [Sphere((4.0, 0.5, -50.0), 1.0)])
+        for _ in range(4):
+            np.testing.assert_array_equal(graph.command(START), eager.command(START))
+            assert abs(graph.info.ess / (target * 4096) - 1.0) < 0.01
+        assert graph.applied_temperature == eager.applied_temperature
+
+
+def test_cuda_coloured_noise_is_the_low_pass_of_the_white_draws():
+    a = np.array([0.0, 0.5, 0.9, 0.3, 0.95, 0.7])
+    white = MPPIController(MPPIConfig(samples=512, device=CUDA), rexrov2("controller"), GOAL)
+    coloured = MPPIController(MPPIConfig(samples=512, device=CUDA, noise_correlation=tuple(a)), rexrov2("controller"), GOAL)
+    white.command(START)
+    coloured.command(START)
+    w, got = white.noise, coloured.noise
+    want = np.empty_like(w)
+    want[:, 0] = w[:, 0]
+    for t in range(1, w.shape[1]):
+        want[:, t] = a * want[:, t - 1] + np.sqrt(1.0 - a**2) * w[:, t]
+    np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6)

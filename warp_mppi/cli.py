@@ -23,7 +23,7 @@ import sys
 from . import files, vehicles
 from .vehicles import check as vehicle_check
 from .devices import quiet_warp
-from .control.mppi import CPU_ROLLOUTS, DEFAULT_NOISE_STD
+from .control.mppi import CPU_ROLLOUTS, DEFAULT_NOISE_STD, config_file_fields
 from .experiments import SCENARIOS, get_scenario, run_case, summary_line
 from .experiments.scenario import SCENARIO_SUFFIXES, load_path, with_path
 from .experiments.study import (
@@ -171,12 +171,15 @@ def _run(argv, program: bool = False) -> int:
     changes = {k: v for k, v in (("vehicle", args.vehicle), ("buoyancy", args.buoyancy), ("duration", args.duration))
                if v is not None}  # fmt: skip
     scenario = get_scenario(args.scenario, **changes)
+    if args.config is not None:
+        config_file_fields(args.config)  # a bad file: one line, exit 2, before anything runs
     mission = {}
     if args.path is not None:
         scenario = with_path(scenario, load_path(args.path), duration=args.duration)
         mission = {"waypoints": (), "path": scenario.path, "trajectory": None, "duration": scenario.duration}
     check_distinct({"--json": args.json, "--record": args.record},
-                   {**input_files(args.scenario, scenario.vehicle), **({"path file": args.path} if args.path else {})})  # fmt: skip
+                   {**input_files(args.scenario, scenario.vehicle, args.config),
+                    **({"path file": args.path} if args.path else {})})  # fmt: skip
     for what, path in (("metrics file", args.json), ("recording", args.record)):
         if path:  # a typo in a folder name should not create folders
             _check_folder(what, path)
@@ -190,7 +193,7 @@ def _run(argv, program: bool = False) -> int:
             args.scenario, args.controller, args.buoyancy, vehicle=args.vehicle, preset=args.preset,
             device=args.device, samples=args.samples, horizon=args.horizon, duration=args.duration, seed=args.seed,
             record=args.record, rollouts=args.rollouts, force=args.force,
-            config_changes={"cpu_rollout": args.cpu_rollout}, scenario_changes=mission,
+            config_changes={"cpu_rollout": args.cpu_rollout}, scenario_changes=mission, config_file=args.config,
             progress=_progress if sys.stderr.isatty() else None,
         )  # fmt: skip
         results.append(result)

@@ -55,6 +55,7 @@ from ..state import rotation_matrix
 from ..structures import MeshObstacle
 from ..terrain import WorldBuffers, check_altitudes, check_seafloor
 from ..vehicles import Vehicle
+from ..vehicles.reading import parse_data, read_input
 from .estimator import observer
 
 PAPER_STATE_WEIGHTS = (10.0, 10.0, 10.0, 100.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0)
@@ -62,6 +63,8 @@ REFERENCE_LENGTH = 2.6  # m, the RexROV2's hull length, for which PAPER_STATE_WE
 TAILS = ("zeros", "hold", "hover")
 COLLISION_BODIES = ("point", "vehicle")
 PRESETS = ("default", "paper")
+TEMPERATURE_MODES = ("fixed", "ess")
+MAX_CORRELATION = 0.999  # noise_correlation: 1 would freeze the noise along the horizon
 CPU_ROLLOUTS = ("lanes", "scalar")
 PAPER_NOISE_STD = (0.25, 0.25, 1.25, 0.25, 0.25, 0.25)
 DEFAULT_NOISE_STD = 0.25  # for vehicles whose file recommends none
@@ -156,6 +159,18 @@ class MPPIConfig:
             lanes (kernels/rollout_lanes.py, several times faster), "scalar" one sample per thread
             with the CUDA kernel. The results are the same, bit for bit. CUDA always runs the scalar
             kernel.
+        temperature_mode: "fixed" (the default): lambda is ``temperature``; "ess": each command, on
+            the device, lambda is the one whose softmin weights have an effective sample size of
+            ``target_ess`` x K (found by bisection over the command's own costs,
+            :func:`kernels.reduce.ess_scale`; docs/tuning.md gives the equations).
+            ``temperature`` then only sets the control cost's lambda.
+        target_ess: with ``temperature_mode="ess"``, the effective sample size to hold, a fraction of
+            K in (0, 1].
+        noise_correlation: a (scalar or 6 values, in [0, 1)) per axis: the sampled noise is the
+            first-order low-pass (AR(1)) eps_t = a eps_t-1 + sqrt(1 - a^2) w_t of white normal w_t,
+            eps_0 = w_0, drawn inside the rollout launch: each step keeps the std ``noise_std`` while
+            a (its correlation from one step to the next) makes the samples smoother and of lower
+            frequency (0, the default: white noise, as before).
     """
 
     samples: int = 2000
@@ -187,6 +202,9 @@ class MPPIConfig:
     cuda_graph: bool = True
     threads: int | None = None
     cpu_rollout: str = "lanes"
+    temperature_mode: str = "fixed"
+    target_ess: float = 0.1
+    noise_correlation: float | Sequence[float] = 0.0
 
     def __post_init__(self):
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
@@ -216,6 +234,9 @@ class MPPIConfig:
         checks.choice("tail", self.tail, TAILS)
         checks.choice("collision_body", self.collision_body, COLLISION_BODIES)
         checks.choice("cpu_rollout", self.cpu_rollout, CPU_ROLLOUTS)
+        checks.choice("temperature_mode", self.temperature_mode, TEMPERATURE_MODES)
+        set_("target_ess", checks.number("target_ess (fraction of K)", self.target_ess, low=0.0, high=1.0, strict=True))
+        set_("noise_correlation", check_correlation("noise_correlation", self.noise_correlation))
         set_("normalize_costs", checks.flag("normalize_costs", self.normalize_costs))
         set_("control_cost", checks.flag("control_cost", self.control_cost))
         set_("store_rollouts", checks.flag("store_rollouts", self.store_rollouts))
@@ -264,10 +285,62 @@ class MPPIConfig:
         return cls(**{**paper, **changes})
 
     @classmethod
+    def from_file(cls, path, **changes) -> MPPIConfig:
+        """The configuration of an MPPI configuration file (YAML or JSON; ``warp-mppi tune`` writes
+        them): a mapping of :class:`MPPIConfig` field names (all but ``device``) to values, lists for
+        vectors (``smoothing``: [window, order], null or "auto"), over the defaults; ``changes``
+        override both. Read through :func:`warp_mppi.files.read_input` (a regular file of at most
+        1 MiB, bounded nesting, no duplicate keys); ValueError/TypeError naming the file and the
+        key for an unknown key or a bad value."""
+        return cls(**{**config_file_fields(path), **changes})
+
+    @classmethod
     def preset(cls, name: str, **changes) -> MPPIConfig:
         """The preset ``name`` ("default": :class:`MPPIConfig` itself, "paper": :meth:`paper`) with ``changes``."""
         checks.choice("preset", name, PRESETS)
         return cls.paper(**changes) if name == "paper" else cls(**changes)
+
+
+CONFIG_FILE = "MPPI configuration file"
+FILE_FIELDS = tuple(f.name for f in dataclasses.fields(MPPIConfig) if f.name != "device")
+
+
+def config_file_fields(path) -> dict:
+    """The fields an MPPI configuration file gives (see :meth:`MPPIConfig.from_file`), each checked by
+    :class:`MPPIConfig` alone; errors name the file and the key."""
+    data = parse_data(read_input(path, CONFIG_FILE), path, CONFIG_FILE)
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ValueError(f"{CONFIG_FILE} {path}: must be a mapping of MPPIConfig fields, got {type(data).__name__}")
+    fields = {}
+    for key, value in data.items():
+        if key not in FILE_FIELDS:
+            raise ValueError(f"{CONFIG_FILE} {path}: unknown key {key!r}; the keys are MPPIConfig's fields: "
+                             f"{', '.join(FILE_FIELDS)}")  # fmt: skip
+        if key == "smoothing" and isinstance(value, list):
+            value = tuple(value)
+        try:
+            MPPIConfig(**{key: value}, **({"horizon": data["horizon"]} if "horizon" in data and key == "smoothing"
+                                          else {}))  # fmt: skip
+        except (TypeError, ValueError) as exc:
+            raise type(exc)(f"{CONFIG_FILE} {path}: key {key!r}: {exc}") from None
+        fields[key] = value
+    try:
+        MPPIConfig(**fields)
+    except (TypeError, ValueError) as exc:
+        raise type(exc)(f"{CONFIG_FILE} {path}: {exc}") from None
+    return fields
+
+
+def check_correlation(name: str, value) -> float | tuple:
+    """``value`` as a noise correlation: one number or 6, each in [0, 0.999] (a float, or a 6-tuple)."""
+    if np.ndim(value) == 0:
+        return checks.number(name, value, low=0.0, high=MAX_CORRELATION)
+    a = checks.vector(name, value, 6, low=0.0)
+    if np.any(a > MAX_CORRELATION):
+        raise ValueError(f"{name} must lie in [0, {MAX_CORRELATION:g}] on every axis, got {a.tolist()}")
+    return tuple(float(v) for v in a)
 
 
 def check_smoothing(name: str, value, horizon: int) -> tuple[int, int] | None:
@@ -352,7 +425,8 @@ def _info_of(out: np.ndarray) -> BatchInfo:
 
 
 # Per-environment parameters of a batch (the other MPPIConfig fields are shared by its environments).
-PER_ENV_FIELDS = ("seed", "temperature", "noise_std", "state_weights", "terminal_weights", "smoothing")
+PER_ENV_FIELDS = ("seed", "temperature", "noise_std", "state_weights", "terminal_weights", "smoothing",
+                  "temperature_mode", "target_ess", "noise_correlation")
 _OBSTACLE_BYTES = 32  # kernels/costs.py Obstacle: kind, p1, p2, radius
 _STRUCT_BYTES = 256  # the per-environment Sampling and CostWeights structs, rounded up
 
@@ -493,7 +567,7 @@ class _MPPIBase:
 
     def _setup(self, config: MPPIConfig, vehicle: Vehicle, goals: np.ndarray, obstacles: list, *, current,
                seeds, temperature, noise_std, state_weights, terminal_weights, smoothing, seafloor=None,
-               altitude=None) -> None:  # fmt: skip
+               altitude=None, target_ess=None, noise_correlation=None) -> None:  # fmt: skip
         """Validate the shared and per-environment parameters and allocate everything (``goals`` (E, 13),
         ``obstacles`` one sequence of shapes per environment, the shared ``seafloor``, ``altitude`` None
         or (E,) with NaN for none); per-environment parameters are None or arrays with a leading E."""
@@ -537,6 +611,13 @@ class _MPPIBase:
         elif len(smoothing) != E:
             raise ValueError(f"smoothing must have one entry per environment ({E}), got {len(smoothing)}")
         self._smoothing = [check_smoothing(f"smoothing[{e}]", v, T) for e, v in enumerate(smoothing)]
+        default_target = cfg.target_ess if cfg.temperature_mode == "ess" else 0.0
+        self._target_ess = (np.full(E, default_target) if target_ess is None
+                            else _env_rows("target_ess", target_ess, E, None, low=0.0, high=1.0))  # 0: fixed  # fmt: skip
+        self._noise_correlation = (np.tile(np.broadcast_to(np.array(cfg.noise_correlation, dtype=float), (6,)), (E, 1))
+                                   if noise_correlation is None
+                                   else _env_rows("noise_correlation", noise_correlation, E, 6, low=0.0,
+                                                  high=MAX_CORRELATION))  # fmt: skip
         if cfg.collision_body == "point":
             body = np.array([[0.0, 0.0, 0.0, cfg.vehicle_radius]])
         else:
@@ -562,6 +643,8 @@ class _MPPIBase:
             sp.action_scale = wp.spatial_vector(*limits)
             sp.dt = cfg.dt
             sp.method = method
+            sp.noise_correlation = wp.spatial_vector(*self._noise_correlation[e])
+            sp.noise_innovation = wp.spatial_vector(*np.sqrt(1.0 - self._noise_correlation[e] ** 2))
             samplings.append(sp)
         self._action_scale = wp.spatial_vector(*limits)
         bound = limits if cfg.disturbance_bound is None else np.array(cfg.disturbance_bound)
@@ -615,7 +698,8 @@ class _MPPIBase:
             self._body = wp.array(body.astype(np.float32), dtype=wp.vec4)
             self._weights = wp.array(weights, dtype=kcosts.CostWeights)
             self._sampling = wp.array(samplings, dtype=rollout.Sampling)
-            self._temperatures = wp.array(self._temperature.astype(np.float32), dtype=float)
+            self._temperatures = wp.array(self._temperature.astype(np.float32), dtype=float)  # "ess": per command
+            self._targets = wp.array(self._target_ess.astype(np.float32), dtype=float)
             self._costs = wp.zeros((E, K), dtype=float)
             self._sample_weights = wp.zeros((E, K), dtype=float)
             self._collided = wp.zeros((E, K), dtype=int)
@@ -832,7 +916,12 @@ class _MPPIBase:
         cfg, dev, E, T = self.config, self.device, self.n_envs, self.config.horizon
         block = reduce.REDUCE_BLOCK if dev.is_cuda else 1  # a CPU block is one thread
         blocks = {"block_dim": block} if dev.is_cuda else {}  # one CPU build of the module serves all
-        out = [
+        out = []
+        if np.any(self._target_ess > 0.0):  # temperature_mode "ess": lambda for this command's costs first
+            out.append(wp.launch(reduce.ess_temperature_kernel, dim=E * block,
+                                 inputs=[self._costs, self._targets, int(cfg.normalize_costs), block],
+                                 outputs=[self._temperatures], device=dev, record_cmd=record, **blocks))  # fmt: skip
+        out += [
             wp.launch(reduce.weights_kernel, dim=E * block,
                       inputs=[self._costs, self._collided, self._escape, self._temperatures, int(cfg.normalize_costs),
                               block],
@@ -1124,6 +1213,12 @@ class _EnvAccess:
         return self._engine._escape.numpy()[self._index].astype(np.float64)
 
     @property
+    def applied_temperature(self) -> float:
+        """lambda of the last command's softmin: ``config.temperature``, or with ``temperature_mode="ess"``
+        the one adapted to the command's costs (with ``normalize_costs``, on the normalised costs)."""
+        return float(self._engine._temperatures.numpy()[self._index])
+
+    @property
     def weights(self) -> np.ndarray:
         """(K,) normalised sample weights of the last command (all 0 when no cost was finite)."""
         return self._engine._weights_of(self._engine._sample_weights.numpy()[self._index])
@@ -1270,6 +1365,9 @@ class MPPIBatch(_MPPIBase):
         seafloor: a :class:`~warp_mppi.terrain.Seafloor` shared by every environment, or None.
         altitude: with a seafloor, the height above it to hold (m, see :class:`MPPIController`): one
             value for all, (E,) values with None or NaN for environments that keep their depth, or None.
+        target_ess: (E,) ESS target per environment (a fraction of K in (0, 1], the temperature
+            adapted as ``temperature_mode="ess"``; 0: the fixed temperature), or None (the config's).
+        noise_correlation: (E,) or (E, 6) noise correlation per environment (in [0, 0.999]), or None.
 
     :meth:`from_configs` builds a batch from one :class:`MPPIConfig` per environment. Arrays from
     the inspection members have a leading E; :meth:`env` gives one environment as an
@@ -1279,7 +1377,7 @@ class MPPIBatch(_MPPIBase):
     @_locked  # one construction at a time (default device, first launches, graph capture)
     def __init__(self, config: MPPIConfig, vehicle: Vehicle, goals, obstacles=(), *, current=None, seeds=None,
                  temperature=None, noise_std=None, state_weights=None, terminal_weights=None, smoothing=None,
-                 seafloor=None, altitude=None):  # fmt: skip
+                 seafloor=None, altitude=None, target_ess=None, noise_correlation=None):  # fmt: skip
         g = self._goal_rows(goals)
         E = len(g)
         if _is_per_env(obstacles):
@@ -1291,14 +1389,16 @@ class MPPIBatch(_MPPIBase):
         c = None if current is None else self._rows_of("current", current, 3, E)
         self._setup(config, vehicle, g, obstacles, current=c, seeds=seeds, temperature=temperature,
                     noise_std=noise_std, state_weights=state_weights, terminal_weights=terminal_weights,
-                    smoothing=smoothing, seafloor=seafloor, altitude=altitude)  # fmt: skip
+                    smoothing=smoothing, seafloor=seafloor, altitude=altitude, target_ess=target_ess,
+                    noise_correlation=noise_correlation)  # fmt: skip
 
     @classmethod
     def from_configs(cls, configs: Sequence[MPPIConfig], vehicle: Vehicle, goals, obstacles=(), *,
                      current=None, seafloor=None, altitude=None) -> MPPIBatch:  # fmt: skip
         """A batch with one :class:`MPPIConfig` per environment: they must agree in every field but
         :data:`PER_ENV_FIELDS` (seed, temperature, noise_std, state_weights, terminal_weights,
-        smoothing); ValueError naming the first field that differs."""
+        smoothing, temperature_mode, target_ess, noise_correlation); ValueError naming the first
+        field that differs."""
         configs = list(configs)
         if not configs:
             raise ValueError("configs must hold at least one MPPIConfig (E = 0 environments)")
@@ -1318,7 +1418,9 @@ class MPPIBatch(_MPPIBase):
                    noise_std=[default_noise_std(c, vehicle) for c in configs],
                    state_weights=[default_state_weights(c, vehicle) for c in configs],
                    terminal_weights=[default_terminal_weights(c, vehicle) for c in configs],
-                   smoothing=[c.smoothing for c in configs])  # fmt: skip
+                   smoothing=[c.smoothing for c in configs],
+                   target_ess=[c.target_ess if c.temperature_mode == "ess" else 0.0 for c in configs],
+                   noise_correlation=[np.broadcast_to(np.array(c.noise_correlation, dtype=float), (6,)) for c in configs])  # fmt: skip
 
     @staticmethod
     def _goal_rows(goals) -> np.ndarray:
@@ -1484,6 +1586,21 @@ class MPPIBatch(_MPPIBase):
     def temperature(self) -> np.ndarray:
         """(E,) softmin temperature lambda."""
         return self._temperature.copy()
+
+    @property
+    def applied_temperature(self) -> np.ndarray:
+        """(E,) lambda of each environment's last softmin (adapted with ``temperature_mode="ess"``)."""
+        return self._temperatures.numpy().astype(np.float64)
+
+    @property
+    def target_ess(self) -> np.ndarray:
+        """(E,) ESS target (fraction of K) of each environment; 0 where the temperature is fixed."""
+        return self._target_ess.copy()
+
+    @property
+    def noise_correlation(self) -> np.ndarray:
+        """(E, 6) per-axis correlation of the sampled noise from step to step (0: white)."""
+        return self._noise_correlation.copy()
 
     @property
     def noise_std(self) -> np.ndarray:

@@ -10,6 +10,7 @@ import numpy as np
 from .. import checks
 from ..control import PID, CascadePID, Controller, MPPIConfig, MPPIController, StepInfo
 from ..control.los import LineOfSight
+from ..control.mppi import config_file_fields
 from ..control.pid import gains_for
 from ..obstacles import box_surface_points, clearance, hull_clearance, hull_points_world
 from ..record import Recorder
@@ -209,6 +210,7 @@ def prepare_case(
     store_rollouts: bool = False,
     config_changes: dict | None = None,
     scenario_changes: dict | None = None,
+    config_file=None,
 ) -> tuple[Scenario, MPPIConfig | None]:
     """The scenario and (for MPPI) the configuration of one case of :func:`run_case` (same
     arguments), without building the controller."""
@@ -223,17 +225,14 @@ def prepare_case(
     scenario = get_scenario(scenario_name, **changes)
     config = None
     if controller == "mppi":
-        config = MPPIConfig.preset(
-            preset,
-            samples=samples,
-            horizon=horizon,
-            seed=seed,
-            device=device,
-            dt=scenario.control_period,
-            state_weights=scenario.state_weights,
-            store_rollouts=store_rollouts,
-            **(config_changes or {}),
-        )
+        # the file's fields over the flags and the scenario's task weights; a case's own changes and seed win
+        tuned = config_file_fields(config_file) if config_file is not None else {}
+        if "dt" in tuned and abs(float(tuned["dt"]) - scenario.control_period) > 1e-9:
+            raise ValueError(f"MPPI configuration file {config_file}: dt = {tuned['dt']:g} s differs from the scenario's "
+                             f"control period ({scenario.control_period:g} s); leave dt out of the file")  # fmt: skip
+        base = dict(samples=samples, horizon=horizon, dt=scenario.control_period, state_weights=scenario.state_weights)
+        fields = {**base, **{k: v for k, v in tuned.items() if k != "seed"}, **(config_changes or {})}
+        config = MPPIConfig.preset(preset, **{**fields, "seed": seed, "device": device, "store_rollouts": store_rollouts})
     return scenario, config
 
 
@@ -256,18 +255,22 @@ def run_case(
     scenario_changes: dict | None = None,
     state_noise=None,
     progress=None,
+    config_file=None,
 ):
     """Build and run one scenario x controller x buoyancy case (``vehicle`` and ``buoyancy`` None: the
     scenario's); returns the Result.
 
-    MPPI uses :meth:`MPPIConfig.preset` ``preset`` ("default" or "paper") with ``config_changes``.
+    MPPI uses :meth:`MPPIConfig.preset` ``preset`` ("default" or "paper"), then the fields of the MPPI
+    configuration file ``config_file`` (:meth:`MPPIConfig.from_file`; its state weights win over the
+    scenario's task weights, its samples and horizon over ``samples`` and ``horizon``), then
+    ``config_changes``; ``seed`` and ``device`` are always the arguments'.
     ``state_noise`` (13,) adds Gaussian noise to the measured state, drawn from a generator seeded
     with ``seed``.
     """
     scenario, config = prepare_case(
         scenario_name, controller, buoyancy, vehicle=vehicle, preset=preset, device=device, samples=samples,
         horizon=horizon, duration=duration, seed=seed, store_rollouts=record is not None and rollouts > 0,
-        config_changes=config_changes, scenario_changes=scenario_changes,
+        config_changes=config_changes, scenario_changes=scenario_changes, config_file=config_file,
     )  # fmt: skip
     ctl = make_controller(controller, scenario, config=config)
     options = dict(controller_name=controller, device=device, progress=progress, state_noise=state_noise,

@@ -122,9 +122,10 @@ def check_distinct(outputs: dict[str, object], inputs: dict[str, object] = {}) -
                 raise UsageError(f"{name} {path} is also the {other}; writing it would destroy the input")
 
 
-def input_files(scenario_name=None, vehicle=None) -> dict[str, object]:
-    """The input files a run reads: a scenario file and a vehicle file (built-in names are not files)."""
-    found = {}
+def input_files(scenario_name=None, vehicle=None, config=None) -> dict[str, object]:
+    """The input files a run reads: a scenario file, a vehicle file (built-in names are not files) and
+    an MPPI configuration file."""
+    found = {} if config is None else {"MPPI configuration file": config}
     if scenario_name is not None and str(scenario_name).endswith(SCENARIO_SUFFIXES):
         found["scenario file"] = scenario_name
     if vehicle is not None and not vehicles.is_builtin(str(vehicle)):
@@ -191,6 +192,10 @@ def add_common_arguments(p: argparse.ArgumentParser, *, record: bool = True) -> 
     p.add_argument("--horizon", type=horizon_int, default=25, help="MPPI horizon T (default 25)")
     p.add_argument("--preset", default="default", choices=PRESETS, help="MPPI settings: default or paper")
     p.add_argument("--vehicle", default=None, help="built-in vehicle name or vehicle YAML file (default: scenario's)")
+    p.add_argument("--config", metavar="FILE", default=None,
+                   help="MPPI configuration file (YAML/JSON of MPPIConfig fields, e.g. the best.yaml of warp-mppi "
+                        "tune): the fields it gives win over --preset, --samples, --horizon and the scenario's "
+                        "task weights (its state weights replace them); --seed and --device stay the flags'")  # fmt: skip
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     p.add_argument("-v", "--verbose", action="store_true",
                    help="show Warp's own messages (start-up banner, kernel compilation, CUDA driver notices)")  # fmt: skip
@@ -306,7 +311,7 @@ def claim_outputs(args, cases: Iterable[dict], *, stem: Callable[[dict], str], t
         outputs.update({f"{name}{ext}": out / f"{name}{ext}" for ext in (".csv", ".json")} if out else {})
         outputs.update({f"{name}.rrd": rec_dir / f"{name}.rrd"} if rec_dir else {})
     outputs.update({f"{t}.md": out / f"{t}.md" for t in tables} if out else {})
-    inputs = input_files(vehicle=args.vehicle)
+    inputs = input_files(vehicle=args.vehicle, config=getattr(args, "config", None))
     for case in cases:
         inputs.update(input_files(case.get("scenario_name"), case.get("vehicle")))
     for path in outputs.values():
@@ -329,6 +334,7 @@ def _case_arguments(args, case: dict) -> dict:
         seed=kw.pop("seed", args.seed),
         vehicle=kw.pop("vehicle", args.vehicle),
         preset=kw.pop("preset", args.preset),
+        config_file=kw.pop("config_file", getattr(args, "config", None)),
         **kw,
     )
 

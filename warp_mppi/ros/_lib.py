@@ -10,7 +10,7 @@ import numpy as np
 
 from warp_mppi import checks, files
 from warp_mppi.control import MPPIConfig, MPPIController
-from warp_mppi.control.mppi import PRESETS
+from warp_mppi.control.mppi import PRESETS, config_file_fields  # noqa: F401 (the nodes' configuration files)
 from warp_mppi.experiments import get_scenario
 from warp_mppi.obstacles import Cylinder, Sphere
 from warp_mppi.reference import Path as ReferencePath

@@ -29,8 +29,8 @@ from . import guard
 from . import messages as msgs
 from . import params as prm
 from ._lib import (
-    MeshObstacle, MPPIController, ReferencePath, current_estimate_of, disturbance_of, load_obstacles, load_seafloor,
-    load_vehicle, make_config, make_goal, model_correction_of, preset_names,
+    MeshObstacle, MPPIController, ReferencePath, config_file_fields, current_estimate_of, disturbance_of, load_obstacles,
+    load_seafloor, load_vehicle, make_config, make_goal, model_correction_of, preset_names,
 )
 
 ODOMETRY_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)  # matches reliable and best effort
@@ -97,8 +97,14 @@ class ControllerNode(guard.Warnings, prm.ParameterNode):
         changes["device"] = p.device
         if p.rate is not None:
             changes["dt"] = 1.0 / p.rate
+        tuned = {}
+        if p.config_file:
+            try:
+                tuned = config_file_fields(p.config_file)
+            except (ValueError, TypeError) as exc:
+                raise prm.ParameterError("config_file", str(exc)) from None
         try:
-            cfg = make_config(p.preset, **changes)
+            cfg = make_config(p.preset, **{**tuned, **changes})
         except (ValueError, TypeError) as exc:
             raise prm.ParameterError(None, f"invalid MPPI parameters: {exc}") from None
         placeholder = make_goal([0.0, 0.0, 0.0])

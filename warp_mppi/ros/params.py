@@ -175,6 +175,9 @@ TWIST_FRAMES = ("child", "world")
 CONTROLLER = (
     Param("vehicle", "rexrov2", "str", "prediction model: a vehicle name or parameter file (controller variant)"),
     Param("preset", "default", "str", "MPPIConfig preset the other MPPI parameters change"),
+    Param("config_file", "", "str", "MPPI configuration file (YAML/JSON of MPPIConfig fields, e.g. warp-mppi "
+          "tune's best.yaml): its fields change the preset's; samples, horizon, rate, seed and collision_margin "
+          "given here win over it ('' = none)"),
     Param("samples", None, "int", "K, sampled trajectories per command (default: the preset's)", at_least(1)),
     Param("horizon", None, "int", "T, prediction steps (default: the preset's)", at_least(1)),
     Param("rate", None, "float", "control rate (Hz) in [0.1, 1000]; the prediction step is 1/rate (default: "

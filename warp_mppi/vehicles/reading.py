@@ -34,6 +34,7 @@ def not_regular(path) -> str | None:
 MiB = 1 << 20
 INPUT_LIMITS = {"vehicle file": 16 * MiB, "scenario file": 16 * MiB, "path file": 16 * MiB,
                 "obstacles file": 16 * MiB, "configuration file": 16 * MiB,
+                "MPPI configuration file": 1 * MiB, "search space file": 1 * MiB,
                 # maps (binary or text): a 256 MiB heightmap holds 64 M float32 heights (8000 x 8000)
                 "seafloor file": 256 * MiB, "mesh file": 256 * MiB, "distance grid file": 256 * MiB}  # fmt: skip
 MAX_DEPTH = 64  # nesting of lists and mappings in an input file

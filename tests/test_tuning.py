@@ -1,0 +1,176 @@
+"""Tuning: MPPI configuration files (MPPIConfig.from_file, --config), the adaptive temperature
+(temperature_mode="ess"), coloured sampling noise, and warp-mppi tune."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from allocations import count_warp_arrays
+
+from warp_mppi import cli
+from warp_mppi.control import MPPIBatch, MPPIConfig, MPPIController
+from warp_mppi.experiments import get_scenario, prepare_case
+from warp_mppi.obstacles import Sphere
+from warp_mppi.state import make_goal
+
+VEHICLE = "bluerov2_heavy"
+START = make_goal([0.0, 0.0, -50.0])
+GOAL = make_goal([2.0, 0.0, -50.0])
+
+
+@pytest.fixture(scope="module")
+def vehicle():
+    return get_scenario("forward", vehicle=VEHICLE).controller_vehicle()
+
+
+# -- configuration files ---------------------------------------------------------------------------
+
+
+def test_a_configuration_file_gives_the_config_it_names(tmp_path):
+    f = tmp_path / "best.yaml"
+    f.write_text("temperature: 0.05\nnoise_std: [0.1, 0.2, 0.3, 0.1, 0.1, 0.1]\nsmoothing: [9, 3]\n"
+                 "state_weights: [1, 1, 1, 2, 0, 0, 0, 0, 0, 0]\ntemperature_mode: ess\ntarget_ess: 0.2\n"
+                 "noise_correlation: 0.5\n")  # fmt: skip
+    got = MPPIConfig.from_file(f, samples=64)
+    want = MPPIConfig(temperature=0.05, noise_std=(0.1, 0.2, 0.3, 0.1, 0.1, 0.1), smoothing=(9, 3),
+                      state_weights=(1, 1, 1, 2, 0, 0, 0, 0, 0, 0), temperature_mode="ess", target_ess=0.2,
+                      noise_correlation=0.5, samples=64)  # fmt: skip
+    assert got == want
+    assert got.terminal_weights == (100.0, 100.0, 100.0, 200.0) + (0.0,) * 6  # derived from the file's Q
+    j = tmp_path / "best.json"
+    j.write_text(json.dumps({"smoothing": None, "horizon": 12}))
+    assert MPPIConfig.from_file(j) == MPPIConfig(smoothing=None, horizon=12)
+
+
+@pytest.mark.parametrize(("text", "match"), [
+    ("temprature: 0.1\n", "best.yaml: unknown key 'temprature'"),
+    ("device: cuda\n", "unknown key 'device'"),
+    ("temperature: -1\n", "key 'temperature': temperature must be"),
+    ("smoothing: [8, 3]\n", "key 'smoothing': smoothing window must be odd"),
+    ("target_ess: 1.5\n", "key 'target_ess'"),
+    ("noise_correlation: 1.0\n", "key 'noise_correlation'"),
+    ("temperature_mode: adaptive\n", "key 'temperature_mode'"),
+    ("- 1\n- 2\n", "must be a mapping"),
+    ("temperature: 0.1\ntemperature: 0.2\n", "duplicate key"),
+])  # fmt: skip
+def test_a_bad_configuration_file_names_the_file_and_the_key(tmp_path, text, match):
+    f = tmp_path / "best.yaml"
+    f.write_text(text)
+    with pytest.raises((ValueError, TypeError), match=match):
+        MPPIConfig.from_file(f)
+
+
+def test_a_configuration_file_is_read_with_the_input_limits(tmp_path):
+    with pytest.raises(ValueError, match="MPPI configuration file /dev/zero cannot be read: it is a character device"):
+        MPPIConfig.from_file("/dev/zero")
+    big = tmp_path / "big.yaml"
+    big.write_text("# " + "x" * (1 << 20) + "\n")
+    with pytest.raises(ValueError, match="more than the 1 MiB allowed"):
+        MPPIConfig.from_file(big)
+
+
+def test_the_file_state_weights_win_over_the_task_weights_and_the_seed_stays_the_runs(tmp_path):
+    f = tmp_path / "best.yaml"
+    f.write_text("state_weights: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10]\nsamples: 300\nseed: 9\ntemperature: 0.07\n")
+    scenario, cfg = prepare_case("forward", "mppi", vehicle=VEHICLE, samples=100, seed=3, config_file=f,
+                                 config_changes={"temperature": 0.03})  # fmt: skip
+    assert cfg.state_weights == tuple(float(v) for v in range(1, 11))
+    assert cfg.state_weights != scenario.state_weights
+    assert (cfg.samples, cfg.seed, cfg.temperature) == (300, 3, 0.03)  # file over flags; a case's own changes win
+    _, plain = prepare_case("forward", "mppi", vehicle=VEHICLE, samples=100)
+    assert plain.state_weights == scenario.state_weights
+    f.write_text("dt: 0.2\n")
+    with pytest.raises(ValueError, match="dt = 0.2 s differs from the scenario's control period"):
+        prepare_case("forward", "mppi", vehicle=VEHICLE, config_file=f)
+
+
+def test_warp_mppi_run_takes_config_and_refuses_a_bad_one_in_one_line(tmp_path, capsys):
+    f = tmp_path / "best.yaml"
+    f.write_text("temperature: 0.05\nsmoothing: null\n")
+    out = tmp_path / "m.json"
+    assert cli.main(["run", "forward", "--vehicle", VEHICLE, "--samples", "64", "--duration", "1", "--config", str(f),
+                     "--json", str(out)]) == 0  # fmt: skip
+    assert json.loads(out.read_text())["metrics"]["final_error"] > 0.0
+    f.write_text("temperature: hot\n")
+    assert cli.main(["run", "forward", "--config", str(f), "--json", str(tmp_path / "n.json")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "best.yaml: key 'temperature'" in err[0]
+    assert not (tmp_path / "n.json").exists()
+    assert "--config FILE" in subprocess.run([sys.executable, "-m", "warp_mppi.cli", "run", "--help"],
+                                             capture_output=True, text=True).stdout  # fmt: skip
+
+
+# -- adaptive temperature ----------------------------------------------------------------------------
+
+
+def _ess(costs: np.ndarray, lam: float, normalize: bool = True) -> float:
+    c = costs[np.isfinite(costs)].astype(np.float64)
+    s = (c - c.min()) / (c.max() - c.min()) if normalize else c - c.min()
+    w = np.exp(-s / lam)
+    return float(w.sum() ** 2 / np.sum(w**2))
+
+
+@pytest.mark.parametrize("rollout", ["lanes", "scalar"])
+@pytest.mark.parametrize(("target", "normalize"), [(0.05, True), (0.3, True), (0.1, False)])
+def test_ess_mode_holds_the_effective_sample_size_at_its_target(vehicle, rollout, target, normalize):
+    cfg = MPPIConfig(samples=512, horizon=15, temperature_mode="ess", target_ess=target, normalize_costs=normalize,
+                     cpu_rollout=rollout)  # fmt: skip
+    ctl = MPPIController(cfg, vehicle, GOAL, [Sphere((1.0, 0.3, -50.0), 0.3)])
+    for _ in range(4):
+        ctl.command(START)
+        lam = ctl.applied_temperature
+        assert abs(ctl.info.ess / (target * 512) - 1.0) < 0.01  # the device's ESS of the command
+        assert abs(_ess(ctl.costs, lam, normalize) / (target * 512) - 1.0) < 0.01  # float64 from its costs and lambda
+        want = np.exp(-(ctl.costs - ctl.info.min_cost) / lam / ((ctl.info.max_cost - ctl.info.min_cost) if normalize else 1.0))
+        np.testing.assert_allclose(ctl.weights, np.where(np.isfinite(ctl.costs), want, 0.0) / np.sum(want[np.isfinite(want)]),
+                                   rtol=2e-3, atol=1e-8)  # fmt: skip
+    fixed = MPPIController(cfg.replace(temperature_mode="fixed"), vehicle, GOAL)
+    fixed.command(START)
+    assert fixed.applied_temperature == pytest.approx(cfg.temperature)
+
+
+def test_ess_mode_allocates_nothing_per_command(vehicle, monkeypatch):
+    ctl = MPPIController(MPPIConfig(samples=256, horizon=10, temperature_mode="ess", noise_correlation=0.7), vehicle, GOAL)
+    ctl.command(START)
+    created = count_warp_arrays(monkeypatch)
+    for _ in range(3):
+        ctl.command(START)
+    assert created == []
+
+
+# -- coloured noise -----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("rollout", ["lanes", "scalar"])
+def test_coloured_noise_is_the_low_pass_of_the_white_draws(vehicle, rollout):
+    a = np.array([0.0, 0.5, 0.9, 0.3, 0.95, 0.7])
+    white = MPPIController(MPPIConfig(samples=200, horizon=12, cpu_rollout=rollout), vehicle, GOAL)
+    coloured = MPPIController(MPPIConfig(samples=200, horizon=12, cpu_rollout=rollout, noise_correlation=tuple(a)),
+                              vehicle, GOAL)  # fmt: skip
+    white.command(START)
+    coloured.command(START)
+    w, got = white.noise, coloured.noise  # (K, T, 6), the same white draws (same seed, no obstacles)
+    want = np.empty_like(w)
+    want[:, 0] = w[:, 0]
+    for t in range(1, w.shape[1]):
+        want[:, t] = a * want[:, t - 1] + np.sqrt(1.0 - a**2) * w[:, t]
+    np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-7)
+    np.testing.assert_array_equal(got[:, :, 0], w[:, :, 0])  # a = 0: white, bit for bit
+    flat = coloured.noise.reshape(-1, 6)
+    np.testing.assert_allclose(flat.std(axis=0), w.reshape(-1, 6).std(axis=0), rtol=0.15)  # the std per step stays
+
+
+def test_a_batch_mixes_adaptive_and_fixed_temperatures_and_noise_colours(vehicle):
+    cfgs = [MPPIConfig(samples=128, horizon=10, seed=1),
+            MPPIConfig(samples=128, horizon=10, seed=1, temperature_mode="ess", target_ess=0.2, noise_correlation=0.8)]
+    batch = MPPIBatch.from_configs(cfgs, vehicle, np.array([GOAL, GOAL]))
+    singles = [MPPIController(c, vehicle, GOAL) for c in cfgs]
+    for _ in range(3):
+        u = batch.command(np.array([START, START]))
+        for e, ctl in enumerate(singles):
+            np.testing.assert_array_equal(u[e], ctl.command(START))
+    np.testing.assert_array_equal(batch.target_ess, [0.0, 0.2])
+    assert batch.applied_temperature[0] == pytest.approx(0.02)
+    assert batch.applied_temperature[1] == pytest.approx(singles[1].applied_temperature)
