@@ -5,7 +5,9 @@
     warp-mppi new-vehicle NAME [--out FILE] [--force]
     warp-mppi run SCENARIO [--vehicle NAME|FILE] [--controller mppi|pid|cascade] [--buoyancy ...] [--device ...]
                   [--samples K] [--horizon T] [--duration S] [--seed N] [--record PATH]
-                  [--cpu-rollout lanes|scalar] [--path FILE] [--json PATH] [--force]
+                  [--cpu-rollout lanes|scalar] [--path FILE] [--json PATH] [--config FILE] [--force]
+    warp-mppi tune SCENARIO... [--vehicle NAME|FILE] [--space FILE] [--trials N] [--seeds N] [--generation B]
+                  [--samples K] [--held-out N] [--duration S] [--device ...] [--out DIR] [--force|--resume] [--ray ADDRESS]
     warp-mppi identify [LOG.csv|LOG.mcap] --vehicle NAME|FILE [--output FITTED.yaml] [--manoeuvre SCENARIO.yaml]
                   [--physics-dt S] [--odometry-topic T] [--wrench-topic T] [--force]
 
@@ -30,6 +32,10 @@ from .experiments.study import (
     EXIT_USAGE,  # noqa: F401  (the exit status of usage errors, re-exported)
     Parser,
     UsageError,
+    non_negative_int,
+    positive_float,
+    positive_int,
+    samples_int,
     add_common_arguments,
     check_distinct,
     check_kernel_cache,
@@ -63,6 +69,29 @@ def _parser() -> Parser:
                         "file's path mapping (points, speed, heading, corner_radius); the run lasts the path's time "
                         "+ 15 %% + 20 s unless --duration")  # fmt: skip
     r.add_argument("--json", metavar="PATH", default=None, help="write the metrics as JSON")
+    t = sub.add_parser("tune", help="tune the MPPI parameters for a vehicle: a batched Optuna study (docs/tuning.md)")
+    t.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="built-in scenario names or scenario files")
+    t.add_argument("--vehicle", default="rexrov2", help="built-in vehicle name or vehicle YAML file (default rexrov2)")
+    t.add_argument("--space", metavar="FILE", default=None,
+                   help="search space YAML/JSON (space: {name: {low, high, log} | {choices}}, objective: {time, "
+                        "error, effort, collision}); default: the built-in space")  # fmt: skip
+    t.add_argument("--trials", type=positive_int, default=64, help="budget: finished trials (default 64)")
+    t.add_argument("--seeds", type=positive_int, default=2, help="training seeds per trial and scenario (default 2)")
+    t.add_argument("--generation", type=positive_int, default=16, metavar="B",
+                   help="trials per generation, run as one batch per scenario (default 16)")  # fmt: skip
+    t.add_argument("--samples", type=samples_int, default=1000, help="K during the search (default 1000)")
+    t.add_argument("--held-out", type=non_negative_int, default=10, metavar="N",
+                   help="check the best against the defaults on seeds 1000 ... 1000 + N - 1 at MPPIConfig's "
+                        "default K (default 10; 0: no check)")  # fmt: skip
+    t.add_argument("--duration", type=positive_float, default=None, help="simulated seconds per run (default: scenario's)")
+    t.add_argument("--device", default="cpu", help="Warp device: cpu (default) or cuda[:N]")
+    t.add_argument("--out", metavar="DIR", default=None,
+                   help="write best.yaml (load it with --config), report.md and study.log (Optuna's journal) here")
+    t.add_argument("--force", action="store_true", help="start a new study over the files in --out")
+    t.add_argument("--resume", action="store_true", help="continue the study in --out up to --trials")
+    t.add_argument("--ray", default=None, metavar="ADDRESS",
+                   help="run each generation's batches as Ray tasks: 'auto' or ray://HOST:10001 (extra cluster)")
+    t.add_argument("-v", "--verbose", action="store_true", help="show Warp's own messages")
     i = sub.add_parser("identify", help="fit damping, added mass and buoyancy to a log (warp_mppi.identify)")
     i.add_argument("log", nargs="?", default=None,
                    help="CSV log (time, x0 ... x12, thruster forces f0 ... or the wrench u0 ... u5; result CSVs qualify) "
@@ -111,6 +140,23 @@ def _identify(args) -> int:
     return 0
 
 
+def _tune(args, argv) -> int:
+    from .experiments.tune import load_space, tune
+
+    space, weights = load_space(args.space) if args.space else (None, None)
+    check_kernel_cache()
+    command = "warp-mppi " + " ".join(sys.argv[1:] if argv is None else argv)
+    result = tune(args.scenarios, vehicle=args.vehicle, space=space, weights=weights, trials=args.trials,
+                  seeds=args.seeds, samples=args.samples, generation=args.generation, duration=args.duration,
+                  device=args.device, out=args.out, force=args.force, resume=args.resume, ray=args.ray,
+                  held_out_seeds=range(1000, 1000 + args.held_out), command=command,
+                  progress=lambda line: print(line, file=sys.stderr, flush=True))  # fmt: skip
+    print(result.report)
+    for what, path in result.files.items():
+        print(f"{what}: {path}")
+    return 0
+
+
 def _progress(step: int, total: int) -> None:
     if step == total or step % max(1, total // 20) == 0:
         print(f"\r  step {step}/{total}", end="\n" if step == total else "", file=sys.stderr, flush=True)
@@ -148,6 +194,8 @@ def _run(argv, program: bool = False) -> int:
         quiet_warp(verbose=getattr(args, "verbose", False))
     if args.command == "identify":
         return _identify(args)
+    if args.command == "tune":
+        return _tune(args, argv)
     if args.command == "list":
         print("vehicles:")
         for name in vehicles.builtin_vehicles():
