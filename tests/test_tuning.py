@@ -174,3 +174,96 @@ def test_a_batch_mixes_adaptive_and_fixed_temperatures_and_noise_colours(vehicle
     np.testing.assert_array_equal(batch.target_ess, [0.0, 0.2])
     assert batch.applied_temperature[0] == pytest.approx(0.02)
     assert batch.applied_temperature[1] == pytest.approx(singles[1].applied_temperature)
+
+
+# -- warp-mppi tune --------------------------------------------------------------------------------------
+
+SMALL = ["--vehicle", VEHICLE, "--samples", "16", "--duration", "1", "--seeds", "1", "--generation", "2"]
+
+
+def _trial_states(folder):
+    optuna = pytest.importorskip("optuna")
+    from optuna.storages.journal import JournalFileBackend, JournalStorage
+
+    study = optuna.load_study(study_name="warp-mppi-tune",
+                              storage=JournalStorage(JournalFileBackend(str(folder / "study.log"))))  # fmt: skip
+    return [t.state.name for t in study.trials]
+
+
+def test_tune_writes_the_best_configuration_a_report_and_a_study_that_resumes(tmp_path, capsys):
+    pytest.importorskip("optuna")
+    out = tmp_path / "study"
+    assert cli.main(["tune", "forward", "obstacles", *SMALL, "--trials", "3", "--held-out", "2", "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "generation 2: 3/3 trials done, best objective" in err and "left" in err
+    best = MPPIConfig.from_file(out / "best.yaml")
+    report = (out / "report.md").read_text()
+    assert "held-out seeds (1000 ... 1001)" in report and "## Parameter importances (Optuna)" in report
+    assert best.samples == MPPIConfig().samples  # K is the run's, not the search's
+    assert _trial_states(out) == ["COMPLETE"] * 3
+    assert cli.main(["tune", "forward", "obstacles", *SMALL, "--trials", "3", "--out", str(out)]) == 2  # no overwrite
+    assert "pass --resume to continue the study or --force" in capsys.readouterr().err
+    assert cli.main(["tune", "forward", "obstacles", *SMALL, "--trials", "5", "--held-out", "0", "--out", str(out),
+                     "--resume"]) == 0  # fmt: skip
+    assert _trial_states(out) == ["COMPLETE"] * 5
+    assert cli.main(["run", "forward", "--vehicle", VEHICLE, "--samples", "16", "--duration", "1",
+                     "--config", str(out / "best.yaml")]) == 0  # fmt: skip
+
+
+@pytest.mark.parametrize(("space", "args", "match"), [
+    ("space: {temprature: {low: 0.01, high: 0.1}}", [], "unknown parameter 'temprature'; the parameters are temperature"),
+    ("space: {temperature: {low: 0.1, high: 0.1}}", [], "temperature has an empty range"),
+    ("space: {smoothing_window: {choices: []}}", [], "smoothing_window must be {choices: [a non-empty list]}"),
+    ("objective: {speed: 1}", [], "unknown objective term 'speed'"),
+    (None, ["--trials", "0"], "--trials: expected an integer >= 1, got 0"),
+    (None, ["--vehicle", "nautilus"], "nautilus"),
+])  # fmt: skip
+def test_bad_tune_input_is_one_line_and_exit_2_before_any_trial(tmp_path, capsys, monkeypatch, space, args, match):
+    pytest.importorskip("optuna")
+    from warp_mppi.experiments import tune as tuning
+
+    monkeypatch.setattr(tuning, "run_batch", lambda *a, **k: pytest.fail("a trial ran"))
+    extra = []
+    if space is not None:
+        (tmp_path / "space.yaml").write_text(space + "\n")
+        extra = ["--space", str(tmp_path / "space.yaml")]
+    assert cli.main(["tune", "forward", *SMALL, *extra, *args, "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and match in err[0], err
+    assert not (tmp_path / "o" / "best.yaml").exists()
+
+
+def test_a_scenario_that_cannot_run_with_the_vehicle_stops_the_study_before_any_trial(tmp_path, capsys, monkeypatch):
+    pytest.importorskip("optuna")
+    from warp_mppi.experiments import tune as tuning
+
+    monkeypatch.setattr(tuning, "run_batch", lambda *a, **k: pytest.fail("a trial ran"))
+    f = tmp_path / "six.yaml"
+    f.write_text("name: six\nwaypoints: [[5, 0, -50]]\nthruster_health: [1, 1, 1, 1, 1, 0.5]\nduration: 5\n")  # 8 thrusters
+    assert cli.main(["tune", "forward", str(f), *SMALL, "--trials", "2"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"scenario '{f}' cannot run with vehicle '{VEHICLE}'" in err[0], err
+
+
+def test_an_interrupted_study_keeps_every_finished_trial(tmp_path, monkeypatch):
+    pytest.importorskip("optuna")
+    from warp_mppi.experiments import tune as tuning
+
+    calls = []
+    real = tuning.run_batch
+
+    def interrupted_second_generation(*a, **k):
+        calls.append(1)
+        if len(calls) == 2:  # one batch per scenario: the second generation's first
+            raise KeyboardInterrupt
+        return real(*a, **k)
+
+    monkeypatch.setattr(tuning, "run_batch", interrupted_second_generation)
+    options = dict(vehicle=VEHICLE, samples=16, duration=1.0, seeds=1, generation=2, held_out_seeds=(), out=tmp_path)
+    with pytest.raises(KeyboardInterrupt):
+        tuning.tune(["forward"], trials=4, **options)
+    assert _trial_states(tmp_path) == ["COMPLETE", "COMPLETE", "FAIL", "FAIL"]
+    monkeypatch.setattr(tuning, "run_batch", real)
+    result = tuning.tune(["forward"], trials=4, resume=True, **options)
+    assert result.trials == 4
+    assert _trial_states(tmp_path).count("COMPLETE") == 4

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import pathlib
 import platform
 import sys
@@ -578,6 +579,13 @@ def best_file_text(result: TuneResult, vehicle: str, scenarios: list[Scenario], 
     return "\n".join(head) + "\n" + body
 
 
+def _load() -> tuple:
+    try:
+        return os.getloadavg()
+    except OSError:
+        return ()
+
+
 def _cpu() -> str:
     try:
         for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
@@ -598,7 +606,8 @@ def report(result: TuneResult, study, *, vehicle, scenarios, space, weights, see
         lines += [f"Command: `{command}`", ""]
     lines += [f"{result.trials} trials ({seeds} training seeds each, K = {samples} during the search, {generation} "
               f"trials per generation), device {device} ({_cpu()}, {sys.platform}), {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; "
-              f"search {duration_text(search_wall_s)}, in all {duration_text(result.wall_s)}.", "",
+              f"search {duration_text(search_wall_s)}, in all {duration_text(result.wall_s)} (load average at the end "
+              f"{', '.join(f'{v:.2f}' for v in _load())}).", "",
               "Objective (lower is better), the mean over scenarios and seeds of "
               "J = " + " + ".join(f"{w:g} {k}" for k, w in weights.items()) +
               " (time to goal or completion / run time, final or cross-track error / hull length, mean |u| / limit, "
