@@ -174,6 +174,8 @@ def rollout_kernel(args: RolloutInputs, sample_offset: int):
     index i + ``sample_offset`` = e K + k (several launches may split the E K samples). A sample stops
     at its first collision of a body sphere with an obstacle, the seafloor or a distance grid; its
     noise is zero after the collision and its positions are held at the collision point.
+    The noise eps_ekt is :func:`coloured_noise` of the white draws of :func:`sample_noise` (white
+    itself with a zero ``noise_correlation``).
     """
     i = wp.tid() + sample_offset
     n = args.costs.shape[1]

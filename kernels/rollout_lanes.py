@@ -4,7 +4,7 @@ Warp's CPU backend runs one thread per iteration of a loop of scalar code, which
 idle. Here one thread holds the states of LANES samples of one environment as structure-of-arrays
 locals (``X[c, l]``: component c of lane l) and calls the scalar per-sample functions that the CUDA
 kernel (:func:`kernels.rollout.rollout_kernel`) calls, :func:`~kernels.rollout.sample_noise`,
-:func:`~kernels.rollout.sample_step`, :func:`~kernels.costs.sphere_center`,
+:func:`~kernels.rollout.coloured_noise`, :func:`~kernels.rollout.sample_step`, :func:`~kernels.costs.sphere_center`,
 :func:`~kernels.costs.obstacle_distance` (the overlap of :func:`~kernels.costs.collision_depth`) and
 :func:`~kernels.costs.terminal_cost`, once per lane in a
 plain ``for l in range(LANES)`` loop. LLVM turns those loops into 8-wide (AVX2, AVX-512 on Intel) or

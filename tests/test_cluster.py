@@ -59,3 +59,12 @@ def test_a_failed_ray_task_loses_no_other_task(local_ray):
     assert good.error is None and cascade.error is None and len(good.commands) == len(cascade.commands) == 5
     assert failed.error.startswith("Ray task failed: ValueError: device 'cuda:99'") and "ray::" not in failed.error
     assert len(failed.commands) == 0 and failed.metrics == {}
+
+
+def test_a_tuning_study_on_ray_finds_what_the_local_one_finds(local_ray):
+    pytest.importorskip("optuna")
+    from warp_mppi.experiments.tune import tune
+
+    options = dict(vehicle="bluerov2_heavy", samples=16, duration=1.0, seeds=1, generation=2, trials=2, held_out_seeds=())
+    local, remote = tune(["forward", "obstacles"], **options), tune(["forward", "obstacles"], ray="auto", **options)
+    assert remote.best_params == local.best_params and remote.best_value == local.best_value

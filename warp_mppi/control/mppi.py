@@ -11,7 +11,9 @@ graph on GPUs:
 1. ``rollout_kernel`` (dim E K, flat index e K + k; on the CPU by default its lanes driver
    ``rollout_lanes``, 16 samples of one environment per thread in SIMD lanes; on the CPU split into
    slices launched from threads): noise, integration, stage/control/collision/terminal costs;
-2. ``weights_kernel`` (a block per environment): softmin weights, ESS, cost statistics;
+2. ``weights_kernel`` (a block per environment): softmin weights, ESS, cost statistics; with
+   ``temperature_mode="ess"`` preceded by ``ess_temperature_kernel``, which sets each environment's
+   lambda for the command's costs (the ESS target, by bisection);
 3. ``update_kernel`` (a block per environment and step): U_e += sum_k w_ek eps_ek;
 4. smoothing and shift: Savitzky-Golay (or identity) over [U_e; tail], clipped, the shifted plan,
    the physical command and the next seed (``smooth_commit_block_kernel``, a block per environment,
