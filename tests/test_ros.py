@@ -506,3 +506,16 @@ def test_obstacles_from_the_simulator_and_from_a_file(context, tmp_path):
     (tmp_path / "bad.json").write_text('[{"type": "cube", "size": 1}]')
     with pytest.raises(ParameterError, match="obstacles_file.*'cylinder', 'sphere' or 'mesh'"):
         ControllerNode(context=context, parameter_overrides=params(obstacles_file=str(tmp_path / "bad.json")))
+
+
+def test_the_controller_node_takes_an_mppi_configuration_file(context, tmp_path):
+    """config_file (warp-mppi tune's best.yaml) changes the preset; the node's own parameters win over it."""
+    f = tmp_path / "best.yaml"
+    f.write_text("temperature: 0.05\nsamples: 300\nnoise_correlation: 0.5\nstate_weights: [1, 1, 1, 1, 0, 0, 0, 0, 0, 0]\n")
+    node = add(context, ControllerNode("ctl_tuned", context=context, parameter_overrides=params(
+        samples=100, horizon=10, config_file=str(f), obstacles_topic="")))  # fmt: skip
+    cfg = node.controller.config
+    assert (cfg.temperature, cfg.samples, cfg.noise_correlation, cfg.state_weights[:5]) == (0.05, 100, 0.5, (1, 1, 1, 1, 0))
+    f.write_text("temperature: cold\n")
+    with pytest.raises(ParameterError, match="config_file.*best.yaml: key 'temperature'"):
+        ControllerNode(context=context, parameter_overrides=params(config_file=str(f)))
