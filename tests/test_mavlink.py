@@ -279,6 +279,21 @@ def test_path_and_obstacles_files_are_read_in_ned(tmp_path):
         cli._ned_obstacles(str(tmp_path / "bad.json"))
 
 
+def test_the_bridge_takes_an_mppi_configuration_file(tmp_path):
+    from warp_mppi.mavlink import cli
+
+    f = tmp_path / "best.yaml"
+    f.write_text("temperature: 0.05\nsamples: 300\nstate_weights: [1, 2, 3, 4, 0, 0, 0, 0, 0, 0]\n"
+                 "terminal_weights: [7, 7, 7, 7, 0, 0, 0, 0, 0, 0]\ndt: 0.5\n")  # fmt: skip
+    base = ["--connect", "udpin:127.0.0.1:1", "--goal-ned", "1", "0", "1", "0", "--samples", "64", "--horizon", "8"]
+    cfg = cli.build(cli._parser().parse_args([*base, "--config", str(f)])).mppi_config
+    assert (cfg.temperature, cfg.samples, cfg.dt) == (0.05, 64, 0.1)  # --samples and --rate win over the file
+    assert cfg.state_weights == (1, 2, 3, 4, 0, 0, 0, 0, 0, 0) and cfg.terminal_weights == (7, 7, 7, 7, 0, 0, 0, 0, 0, 0)
+    f.write_text("temperature: [1]\n")
+    with pytest.raises(TypeError, match="best.yaml: key 'temperature'"):
+        cli.build(cli._parser().parse_args([*base, "--config", str(f)]))
+
+
 def test_calibration_comes_from_the_vehicle_file(tmp_path):
     cal = ardusub.Calibration.from_vehicle(HEAVY)
     assert (cal.gain, cal.throttle_gain, cal.yaw_scale) == (0.5, 1.0, 1.0)

@@ -144,12 +144,19 @@ class Bridge:
         changes = dict(dt=1.0 / cfg.rate)
         if self.mapper is not None and base.action_limits is None:
             changes["action_limits"] = tuple(controller_limits(self.mapper))
-        # Q: the built-in tasks' weights for this vehicle's size (None) or the caller's; terminal: 100 x its pose part
+        # Q: the caller's, else mppi's (a configuration file's) with its terminal weights, else the built-in
+        # tasks' weights for this vehicle's size; terminal: 100 x its pose part
+        terminal = None
+        if state_weights is None and base.state_weights is not None:
+            state_weights, terminal = base.state_weights, np.array(base.terminal_weights, dtype=float)
         sw = vehicle_weights(vehicle) if state_weights is None else checks.vector("state_weights", state_weights, 10)
+        if terminal is None:
+            terminal = np.concatenate([100.0 * sw[:4], np.zeros(6)])
         if cfg.depth_only:
             sw[[0, 1, 4, 5]] = 0.0  # x, y, u, v: not measured
+            terminal[[0, 1, 4, 5]] = 0.0
         changes["state_weights"] = tuple(sw)
-        changes["terminal_weights"] = tuple(100.0 * sw[:4]) + (0.0,) * 6
+        changes["terminal_weights"] = tuple(terminal)
         self.mppi_config = base.replace(**changes)
         self.controller = MPPIController(self.mppi_config, model, goal, check_obstacles(obstacles_enu))
         if path is not None:

@@ -46,6 +46,9 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--device", default="cpu", help="Warp device (cpu, cuda, cuda:N)")
     ap.add_argument("--preset", choices=("default", "paper"), default="default")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--config", metavar="FILE", default=None,
+                    help="MPPI configuration file (warp-mppi tune's best.yaml): its fields change --preset's; "
+                         "--samples, --horizon, --seed, --device and --rate win over it")  # fmt: skip
     ap.add_argument("--arm", action="store_true", help="arm the vehicle (otherwise the bridge never arms)")
     ap.add_argument("--sysid", type=int, default=255, help="our system id; must match ArduSub's SYSID_MYGCS (255)")
     ap.add_argument("--target-system", type=int, default=1, help="the vehicle's system id (SYSID_THISMAV, 1)")
@@ -113,6 +116,7 @@ def build(args):
     """(Bridge, config) from parsed arguments; ValueError (one line) for any bad one."""
     from ..vehicles import load
     from ..control import MPPIConfig
+    from ..control.mppi import config_file_fields
     from . import ardusub
     from .bridge import Bridge, BridgeConfig
 
@@ -128,7 +132,9 @@ def build(args):
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise ValueError(f"--duration must be > 0 s, got {args.duration}")
     changes = {k: v for k, v in (("samples", args.samples), ("horizon", args.horizon)) if v is not None}
-    mppi = MPPIConfig.preset(args.preset, device=args.device, seed=args.seed, **changes)
+    tuned = config_file_fields(args.config) if args.config else {}
+    tuned.pop("dt", None)  # the command period is --rate's
+    mppi = MPPIConfig.preset(args.preset, **{**tuned, **changes, "device": args.device, "seed": args.seed})
     path = _ned_path(args.path_ned) if args.path_ned else None
     obs = _ned_obstacles(args.obstacles) if args.obstacles else ()
     return Bridge(cfg, vehicle, model, goal_ned=args.goal_ned, path=path, obstacles_enu=obs, mppi=mppi)
