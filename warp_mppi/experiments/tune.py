@@ -279,7 +279,7 @@ class TuneResult:
     Attributes:
         best_params: the best trial's parameters; best_value: its objective (training seeds).
         best_config: its MPPIConfig (at the search's K); default_config: the defaults' (same K).
-        trials: finished trials of the study; wall_s: seconds of this call's search.
+        trials: finished trials of the study; wall_s: seconds of this call (the held-out check included).
         held_out: {"default": [J per run], "best": [...]} on the held-out seeds, per scenario
             ({scenario: {"default": mean J, "best": mean J}}) in ``held_out_by_scenario``.
         importances: Optuna's parameter importances ({name: share}), {} when it cannot tell.
@@ -476,7 +476,7 @@ def tune(
             left = (trials - n) / rate if rate > 0 else float("nan")
             progress(f"generation {gen}: {n}/{trials} trials done, best objective {study.best_value:.4f}, "
                      f"about {_duration(left)} left")  # fmt: skip
-    wall = time.monotonic() - t_start
+    search_wall = time.monotonic() - search_start  # the trials of this call
     best = study.best_trial
     best_config = config_of(best.params, controller, base_q, samples, device=device, dt=dt)
     default_config = config_of({}, controller, base_q, samples, device=device, dt=dt)
@@ -491,6 +491,7 @@ def tune(
             for j, sc in enumerate(built):
                 by_scenario.setdefault(sc.name, {})[name] = float(np.mean(js[j * len(held) : (j + 1) * len(held)]))
     importances = _importances(optuna, study)
+    wall = time.monotonic() - t_start  # with the checks before the trials and the held-out runs
     result = TuneResult(best_params=dict(best.params), best_value=float(best.value), best_config=best_config,
                         default_config=default_config, trials=done(), wall_s=wall, held_out=held_out,
                         held_out_by_scenario=by_scenario, importances=importances, report="",
@@ -498,7 +499,7 @@ def tune(
     result.report = report(result, study, vehicle=vehicle, scenarios=built, space=space, weights=weights,
                            seeds=seeds, samples=samples, generation=generation, device=device, held=held,
                            held_k=held_out_samples or MPPIConfig().samples, command=command,
-                           search_wall_s=time.monotonic() - search_start)  # fmt: skip
+                           search_wall_s=search_wall)  # fmt: skip
     if paths:
         files.write_text(paths["best"], best_file_text(result, vehicle, built, command), overwrite=True)
         files.write_text(paths["report"], result.report, overwrite=True)
@@ -606,7 +607,7 @@ def report(result: TuneResult, study, *, vehicle, scenarios, space, weights, see
         lines += [f"Command: `{command}`", ""]
     lines += [f"{result.trials} trials ({seeds} training seeds each, K = {samples} during the search, {generation} "
               f"trials per generation), device {device} ({_cpu()}, {sys.platform}), {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; "
-              f"search {duration_text(search_wall_s)}, in all {duration_text(result.wall_s)} (load average at the end "
+              f"trials {duration_text(search_wall_s)}, in all (with the held-out check) {duration_text(result.wall_s)} (load average at the end "
               f"{', '.join(f'{v:.2f}' for v in _load())}).", "",
               "Objective (lower is better), the mean over scenarios and seeds of "
               "J = " + " + ".join(f"{w:g} {k}" for k, w in weights.items()) +
