@@ -19,7 +19,7 @@ from warp_mppi.experiments import SCENARIOS, get_scenario
 from warp_mppi.experiments.study import (
     add_batch_arguments, emit, main_guard, markdown_table, positive_int, positive_float, run_study, script_parser,
 )  # fmt: skip
-from warp_mppi.experiments.tune import OBJECTIVE_WEIGHTS, objective, objective_terms
+from warp_mppi.experiments.tuning import OBJECTIVE_WEIGHTS, objective, objective_terms
 
 VARIANTS = ("default", "ess", "coloured")
 

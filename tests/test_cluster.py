@@ -63,7 +63,7 @@ def test_a_failed_ray_task_loses_no_other_task(local_ray):
 
 def test_a_tuning_study_on_ray_finds_what_the_local_one_finds(local_ray):
     pytest.importorskip("optuna")
-    from warp_mppi.experiments.tune import tune
+    from warp_mppi.experiments import tune
 
     options = dict(vehicle="bluerov2_heavy", samples=16, duration=1.0, seeds=1, generation=2, trials=2, held_out_seeds=())
     local, remote = tune(["forward", "obstacles"], **options), tune(["forward", "obstacles"], ray="auto", **options)

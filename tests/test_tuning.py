@@ -220,7 +220,7 @@ def test_tune_writes_the_best_configuration_a_report_and_a_study_that_resumes(tm
 ])  # fmt: skip
 def test_bad_tune_input_is_one_line_and_exit_2_before_any_trial(tmp_path, capsys, monkeypatch, space, args, match):
     pytest.importorskip("optuna")
-    from warp_mppi.experiments import tune as tuning
+    from warp_mppi.experiments import tuning
 
     monkeypatch.setattr(tuning, "run_batch", lambda *a, **k: pytest.fail("a trial ran"))
     extra = []
@@ -235,7 +235,7 @@ def test_bad_tune_input_is_one_line_and_exit_2_before_any_trial(tmp_path, capsys
 
 def test_a_scenario_that_cannot_run_with_the_vehicle_stops_the_study_before_any_trial(tmp_path, capsys, monkeypatch):
     pytest.importorskip("optuna")
-    from warp_mppi.experiments import tune as tuning
+    from warp_mppi.experiments import tuning
 
     monkeypatch.setattr(tuning, "run_batch", lambda *a, **k: pytest.fail("a trial ran"))
     f = tmp_path / "six.yaml"
@@ -247,7 +247,7 @@ def test_a_scenario_that_cannot_run_with_the_vehicle_stops_the_study_before_any_
 
 def test_an_interrupted_study_keeps_every_finished_trial(tmp_path, monkeypatch):
     pytest.importorskip("optuna")
-    from warp_mppi.experiments import tune as tuning
+    from warp_mppi.experiments import tuning
 
     calls = []
     real = tuning.run_batch

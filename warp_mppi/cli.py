@@ -141,7 +141,7 @@ def _identify(args) -> int:
 
 
 def _tune(args, argv) -> int:
-    from .experiments.tune import load_space, tune
+    from .experiments.tuning import load_space, tune
 
     space, weights = load_space(args.space) if args.space else (None, None)
     check_kernel_cache()
