@@ -24,6 +24,13 @@ from warp_mppi.experiments.tuning import OBJECTIVE_WEIGHTS, objective, objective
 VARIANTS = ("default", "ess", "coloured")
 
 
+def _mean(rows) -> np.ndarray:
+    """Column means of ``rows`` over their finite entries (NaN where a column has none)."""
+    a = np.asarray(rows, dtype=float)
+    ok = np.isfinite(a)
+    return np.array([a[ok[:, j], j].mean() if ok[:, j].any() else np.nan for j in range(a.shape[1])])
+
+
 def main(argv=None) -> int:
     p = script_parser(__doc__)
     add_batch_arguments(p)
@@ -54,13 +61,13 @@ def main(argv=None) -> int:
              m["energy"] / 1e3, float(int(m.get("collisions") or 0) > 0 or r.error is not None)])  # fmt: skip
     wins = dict.fromkeys(VARIANTS, 0)
     for t in args.tasks:
-        means = {v: np.nanmean(per[(t, v)], axis=0) for v in VARIANTS}
+        means = {v: _mean(per[(t, v)]) for v in VARIANTS}
         wins[min(VARIANTS, key=lambda v: means[v][0])] += 1
         for v in VARIANTS:
             j, tt, e, energy, hits = means[v]
             rows.append([t, v, float(j), float(tt), float(e) if np.isfinite(e) else "-", float(energy),
                          f"{int(round(hits * args.seeds))}/{args.seeds}"])
-    total = {v: float(np.mean([np.mean(per[(t, v)], axis=0)[0] for t in args.tasks])) for v in VARIANTS}
+    total = {v: float(np.mean([_mean(per[(t, v)])[0] for t in args.tasks])) for v in VARIANTS}
     header = ["task", "variant", "J", "time to goal / complete (s)", "final / cross-track error (m)", "energy (kN s)",
               "runs that collided"]  # fmt: skip
     summary = markdown_table(["variant", "mean J over the tasks", "tasks won"],

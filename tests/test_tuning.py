@@ -8,6 +8,7 @@ import sys
 import numpy as np
 import pytest
 from allocations import count_warp_arrays
+from scripts import SHORT, run_script
 
 from warp_mppi import cli
 from warp_mppi.control import MPPIBatch, MPPIConfig, MPPIController
@@ -267,3 +268,33 @@ def test_an_interrupted_study_keeps_every_finished_trial(tmp_path, monkeypatch):
     result = tuning.tune(["forward"], trials=4, resume=True, **options)
     assert result.trials == 4
     assert _trial_states(tmp_path).count("COMPLETE") == 4
+
+
+def test_shared_parameters_are_drawn_once_per_generation_and_target_ess_switches_the_mode(tmp_path):
+    pytest.importorskip("optuna")
+    from warp_mppi.experiments import tuning
+
+    space = {"temperature": {"low": 0.01, "high": 0.1, "log": True}, "target_ess": {"low": 0.05, "high": 0.5},
+             "horizon": {"low": 6, "high": 12}, "integrator": {"choices": ["euler", "rk2"]}}  # fmt: skip
+    result = tuning.tune(["forward"], vehicle=VEHICLE, space=space, samples=16, duration=1.0, seeds=1, generation=3,
+                         trials=6, held_out_seeds=(), out=tmp_path)  # fmt: skip
+    assert result.best_config.temperature_mode == "ess" and 0.05 <= result.best_config.target_ess <= 0.5
+    optuna = pytest.importorskip("optuna")
+    from optuna.storages.journal import JournalFileBackend, JournalStorage
+
+    trials = optuna.load_study(study_name="warp-mppi-tune",
+                               storage=JournalStorage(JournalFileBackend(str(tmp_path / "study.log")))).trials  # fmt: skip
+    for g in (trials[:3], trials[3:]):  # one batch per generation: the shared fields agree inside it
+        assert len({(t.params["horizon"], t.params["integrator"]) for t in g}) == 1
+    assert MPPIConfig.from_file(tmp_path / "best.yaml").temperature_mode == "ess"
+
+
+def test_the_sampling_script_compares_the_variants_and_takes_a_config(tmp_path, monkeypatch, capsys):
+    f = tmp_path / "best.yaml"
+    f.write_text("temperature: 0.05\n")
+    args = [*SHORT, "--tasks", "forward", "survey", "--seeds", "1", "--config", str(f), "--out", str(tmp_path / "o")]
+    assert run_script("sampling.py", args, monkeypatch) == 0
+    out = capsys.readouterr().out
+    for row in ("| forward | default |", "| forward | ess |", "| survey | coloured |", "| default |", "tasks won"):
+        assert row in out
+    assert (tmp_path / "o" / "sampling_rexrov2.md").is_file() and len(list((tmp_path / "o").glob("*.json"))) == 6
