@@ -40,6 +40,8 @@ def test_a_configuration_file_gives_the_config_it_names(tmp_path):
                       noise_correlation=0.5, samples=64)  # fmt: skip
     assert got == want
     assert got.terminal_weights == (100.0, 100.0, 100.0, 200.0) + (0.0,) * 6  # derived from the file's Q
+    f.write_text("dt: 5\ndisturbance_time_constant: 10\nadaptation_time_constant: 10\n")  # valid together only
+    assert MPPIConfig.from_file(f).dt == 5.0
     j = tmp_path / "best.json"
     j.write_text(json.dumps({"smoothing": None, "horizon": 12}))
     assert MPPIConfig.from_file(j) == MPPIConfig(smoothing=None, horizon=12)
@@ -55,6 +57,7 @@ def test_a_configuration_file_gives_the_config_it_names(tmp_path):
     ("temperature_mode: adaptive\n", "key 'temperature_mode'"),
     ("- 1\n- 2\n", "must be a mapping"),
     ("temperature: 0.1\ntemperature: 0.2\n", "duplicate key"),
+    ("dt: 0.5\ndisturbance_time_constant: 0.2\n", "best.yaml: disturbance_time_constant must be >= dt = 0.5 s"),
 ])  # fmt: skip
 def test_a_bad_configuration_file_names_the_file_and_the_key(tmp_path, text, match):
     f = tmp_path / "best.yaml"

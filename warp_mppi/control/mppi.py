@@ -164,11 +164,11 @@ class MPPIConfig:
         temperature_mode: "fixed" (the default): lambda is ``temperature``; "ess": each command, on
             the device, lambda is the one whose softmin weights have an effective sample size of
             ``target_ess`` x K (found by bisection over the command's own costs,
-            :func:`kernels.reduce.ess_scale`; docs/tuning.md gives the equations).
+            :func:`kernels.reduce.ess_temperature_kernel`; docs/tuning.md gives the equations).
             ``temperature`` then only sets the control cost's lambda.
         target_ess: with ``temperature_mode="ess"``, the effective sample size to hold, a fraction of
             K in (0, 1].
-        noise_correlation: a (scalar or 6 values, in [0, 1)) per axis: the sampled noise is the
+        noise_correlation: a (scalar or 6 values, in [0, 0.999]) per axis: the sampled noise is the
             first-order low-pass (AR(1)) eps_t = a eps_t-1 + sqrt(1 - a^2) w_t of white normal w_t,
             eps_0 = w_0, drawn inside the rollout launch: each step keeps the std ``noise_std`` while
             a (its correlation from one step to the next) makes the samples smoother and of lower
@@ -320,17 +320,16 @@ def config_file_fields(path) -> dict:
         if key not in FILE_FIELDS:
             raise ValueError(f"{CONFIG_FILE} {path}: unknown key {key!r}; the keys are MPPIConfig's fields: "
                              f"{', '.join(FILE_FIELDS)}")  # fmt: skip
-        if key == "smoothing" and isinstance(value, list):
-            value = tuple(value)
-        try:
-            MPPIConfig(**{key: value}, **({"horizon": data["horizon"]} if "horizon" in data and key == "smoothing"
-                                          else {}))  # fmt: skip
-        except (TypeError, ValueError) as exc:
-            raise type(exc)(f"{CONFIG_FILE} {path}: key {key!r}: {exc}") from None
-        fields[key] = value
+        fields[key] = tuple(value) if key == "smoothing" and isinstance(value, list) else value
     try:
         MPPIConfig(**fields)
     except (TypeError, ValueError) as exc:
+        for key, value in fields.items():  # name the key whose value is wrong by itself, if one is
+            try:
+                MPPIConfig(**{key: value}, **({"horizon": fields["horizon"]} if key == "smoothing" and "horizon" in fields
+                                              else {}))  # fmt: skip
+            except (TypeError, ValueError) as alone:
+                raise type(alone)(f"{CONFIG_FILE} {path}: key {key!r}: {alone}") from None
         raise type(exc)(f"{CONFIG_FILE} {path}: {exc}") from None
     return fields
 
