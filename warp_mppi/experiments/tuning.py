@@ -41,7 +41,7 @@ from ..control.mppi import FILE_FIELDS, check_smoothing, default_noise_std, term
 from ..vehicles.reading import parse_data, read_input
 from .batch import Case, run_batch
 from .results import Result
-from .scenario import Scenario, get_scenario
+from .scenario import SCENARIOS, Scenario, get_scenario
 
 SPACE_FILE = "search space file"
 OBJECTIVE_WEIGHTS = {"time": 1.0, "error": 1.0, "effort": 0.2, "collision": 10.0}
@@ -323,6 +323,9 @@ def _scenarios(names: Sequence, vehicle: str, duration) -> list[Scenario]:
             if duration is not None:
                 sc = sc.replace(duration=duration)
         except (ValueError, TypeError) as exc:
+            known = isinstance(name, Scenario) or str(name) in SCENARIOS or pathlib.Path(str(name)).is_file()
+            if not known:  # an unknown name or a missing file: the loader's own message
+                raise TuneError(str(exc)) from None
             raise TuneError(f"scenario {getattr(name, 'name', name)!r} cannot run with vehicle {vehicle!r}: {exc}") from None
         out.append(sc)
     periods = {sc.control_period for sc in out}
