@@ -15,6 +15,7 @@ import numpy as np
 from warp_mppi import files
 from warp_mppi.experiments.study import check_out_dir, claim_output
 from warp_mppi.control import MPPIConfig
+from warp_mppi.control.mppi import config_file_fields
 from warp_mppi.state import make_goal
 from warp_mppi.experiments.study import Progress, counted_warnings, main_guard, script_parser
 from warp_mppi.experiments import Scenario, make_controller, run
@@ -50,8 +51,12 @@ def main(argv=None) -> int:
     scenario = Scenario(
         name="soak", waypoints=circuit(max(1, args.steps // 150)), duration=args.steps * 0.1, switch_distance=1.0
     )
-    cfg = MPPIConfig(samples=args.samples, horizon=args.horizon, seed=args.seed, device=args.device,
-                     state_weights=scenario.state_weights)  # fmt: skip
+    tuned = config_file_fields(args.config) if args.config else {}  # --config: its fields over the flags
+    if abs(float(tuned.get("dt", scenario.control_period)) - scenario.control_period) > 1e-9:
+        raise ValueError(f"MPPI configuration file {args.config}: dt must be the soak's control period, "
+                         f"{scenario.control_period:g} s")  # fmt: skip
+    cfg = MPPIConfig(**{"samples": args.samples, "horizon": args.horizon, "state_weights": scenario.state_weights,
+                        **tuned, "seed": args.seed, "device": args.device})  # fmt: skip
     ctl = make_controller("mppi", scenario, config=cfg)
     memory = {}
     warm = min(100, args.steps)

@@ -301,3 +301,15 @@ def test_the_sampling_script_compares_the_variants_and_takes_a_config(tmp_path, 
     for row in ("| forward | default |", "| forward | ess |", "| survey | coloured |", "| default |", "tasks won"):
         assert row in out
     assert (tmp_path / "o" / "sampling_rexrov2.md").is_file() and len(list((tmp_path / "o").glob("*.json"))) == 6
+
+
+def test_a_sweep_keeps_its_own_samples_under_a_config_file_and_the_soak_takes_one(tmp_path, monkeypatch, capsys):
+    from warp_mppi.experiments.study import case_arguments, script_parser
+
+    f = tmp_path / "best.yaml"
+    f.write_text("samples: 300\nhorizon: 12\ntemperature: 0.05\n")
+    args = script_parser("x").parse_args(["--config", str(f)])
+    kw = case_arguments(args, {"scenario_name": "forward", "controller": "mppi", "samples": 64})
+    _, cfg = prepare_case(**kw)
+    assert (cfg.samples, cfg.horizon, cfg.temperature) == (64, 12, 0.05)
+    assert run_script("soak.py", ["--steps", "100", "--samples", "32", "--config", str(f)], monkeypatch) == 0

@@ -322,10 +322,13 @@ def claim_outputs(args, cases: Iterable[dict], *, stem: Callable[[dict], str], t
         claim_output(path, args.force, "output file")
 
 
-def _case_arguments(args, case: dict) -> dict:
+def case_arguments(args, case: dict) -> dict:
     """Keyword arguments of :func:`run_case` for ``case`` with the common flags."""
     kw = dict(case)
     kw.pop("label", None)
+    own = {k: kw[k] for k in ("samples", "horizon") if k in kw}  # a case's own K and T (a sweep's) win over --config
+    if own and getattr(args, "config", None):
+        kw["config_changes"] = {**own, **(kw.get("config_changes") or {})}
     return dict(
         device=args.device,
         samples=kw.pop("samples", args.samples),
@@ -354,7 +357,7 @@ def run_cases(args, cases: Iterable[dict], *, stem: Callable[[dict], str],
         for case in cases:
             name = stem(case)
             record = rec_dir / f"{name}.rrd" if rec_dir else None
-            result = run_case(**_case_arguments(args, case), record=record, rollouts=args.rollouts, force=args.force,
+            result = run_case(**case_arguments(args, case), record=record, rollouts=args.rollouts, force=args.force,
                               progress=progress.start(name))  # fmt: skip
             if out is not None:
                 result.save(out, stem=name, overwrite=args.force)
@@ -456,7 +459,7 @@ def run_study(args, cases: Iterable[dict], *, stem: Callable[[dict], str],
     out = pathlib.Path(args.out) if args.out else None
     built = []
     for case in cases:
-        kw = _case_arguments(args, case)
+        kw = case_arguments(args, case)
         noise = kw.pop("state_noise", None)
         scenario, config = prepare_case(**kw)
         built.append(Case(scenario, kw["controller"], config, None if noise is None else tuple(noise), kw["seed"]))
