@@ -124,8 +124,8 @@ def test_check_vehicle_bluerov2_capacity_both_ways(capsys):
     out = capsys.readouterr().out
     # four vertical T200s pointing down: +z is their reverse thrust, -z their forward thrust
     z = next(line.split() for line in out.splitlines() if line.split()[:1] == ["z"])
-    assert float(z[1]) == pytest.approx(4 * 39.9130655, abs=0.01)
-    assert float(z[3]) == pytest.approx(4 * 51.4849125, abs=0.01)
+    assert float(z[1]) == pytest.approx(4 * 30.0, abs=0.01)  # the paper's symmetric +-30 N
+    assert float(z[3]) == pytest.approx(4 * 30.0, abs=0.01)
     assert "thrusters: 8; allocation matrix rank 6 of 6" in out
     assert "the file's mppi.noise_std" in out
 

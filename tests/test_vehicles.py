@@ -323,14 +323,23 @@ def test_bluerov2_thrusters_match_the_paper_and_ardusub():
     nz = ARDUSUB_V6DOF != 0
     np.testing.assert_array_equal(np.sign(ardusub[nz]), ARDUSUB_V6DOF[nz])
     np.testing.assert_allclose(ardusub[:4, 4:], np.sign(ardusub[:4, 4:]) / np.sqrt(2), atol=1e-12)
-    # T200 at 16 V: 5.25 kgf forward, 4.07 kgf reverse
-    np.testing.assert_allclose(thr.max_thrust, [5.25 * G0] * 8, rtol=1e-12)
-    np.testing.assert_allclose(thr.min_thrust, [-4.07 * G0] * 8, rtol=1e-12)
+    # the paper's simulator's +-30 N by default (tests/test_thrusters.py), T200 at 16 V as a named set:
+    # 5.25 kgf forward, 4.07 kgf reverse
+    np.testing.assert_array_equal(thr.max_thrust, [30.0] * 8)
+    np.testing.assert_array_equal(thr.min_thrust, [-30.0] * 8)
+    t200 = load("bluerov2-heavy", thruster_limits="t200-16v").thrusters
+    np.testing.assert_allclose(t200.max_thrust, [5.25 * G0] * 8, rtol=1e-12)
+    np.testing.assert_allclose(t200.min_thrust, [-4.07 * G0] * 8, rtol=1e-12)
+    np.testing.assert_array_equal(t200.directions, thr.directions)
     np.testing.assert_array_equal(thr.time_constant, [0.02] * 8)
 
 
 def test_bluerov2_capacity_and_default_action_limits():
-    v = load("bluerov2-heavy")
+    paper = load("bluerov2-heavy")
+    np.testing.assert_array_equal(paper.action_limits, paper.thrusters.capacity())
+    assert paper.action_limits[0] == pytest.approx(4 * 30.0 / np.sqrt(2), rel=1e-9)  # four horizontals at 45 deg
+    assert paper.action_limits[2] == pytest.approx(4 * 30.0, rel=1e-9)
+    v = load("bluerov2-heavy", thruster_limits="t200-16v")
     pos_frd, dir_frd = blue_thrusters_frd()
     pos = mirrored(pos_frd) * FRD
     expected = pinv_capacity(allocation(pos, -dir_frd * FRD), [5.25 * G0] * 8, [-4.07 * G0] * 8)
@@ -660,7 +669,8 @@ def test_unactuated_axis_needs_zero_action_limit(tmp_path):
 
 
 def test_merge_keys_are_not_duplicates():
-    assert math.isclose(load("bluerov2-heavy").thrusters.max_thrust[7], 5.25 * G0)
+    assert load("bluerov2-heavy").thrusters.max_thrust[7] == 30.0
+    assert math.isclose(load("bluerov2-heavy", thruster_limits="t200-16v").thrusters.max_thrust[7], 5.25 * G0)
 
 
 def test_docs_example_is_the_builtin_bluerov2(tmp_path):

@@ -207,6 +207,9 @@ class Vehicle:
             fraction of the action limits), or None for MPPI's default.
         ardusub: the file's ``ardusub`` calibration (frame, pilot_gain, throttle_gain, yaw_scale,
             motor_direction, thrust_to_pwm, thrust_range; docs/ardusub.md), or None.
+        thruster_limits: the name of the file's ``thruster_limits`` set whose limits the thrusters
+            have, or None (the thruster entries as written); thruster_limit_sets: the names the file
+            defines.
     """
 
     name: str
@@ -231,6 +234,8 @@ class Vehicle:
     source: str = ""
     noise_std: np.ndarray | None = None
     ardusub: Mapping | None = None
+    thruster_limits: str | None = None
+    thruster_limit_sets: tuple[str, ...] = ()
 
     def __post_init__(self):
         for name in ("mass", "volume", "density", "gravity"):
@@ -257,6 +262,7 @@ class Vehicle:
         _set(self, "buoyancy_variants", {k: dict(v) for k, v in dict(self.buoyancy_variants).items()})
         if self.ardusub is not None:
             _set(self, "ardusub", dict(self.ardusub))
+        _set(self, "thruster_limit_sets", tuple(self.thruster_limit_sets))
         if self.noise_std is not None:
             _set(self, "noise_std", _frozen(np.broadcast_to(np.asarray(self.noise_std, float), (6,)), (6,), "noise_std"))
 

@@ -68,11 +68,13 @@ _TOP_OPTIONAL = (
     "mppi",
     "ardusub",
     "description",
+    "thruster_limits",
 )
 _THRUSTER_KEYS = ("position", "direction", "max_thrust", "min_thrust", "time_constant")
 _VARIANT_KEYS = ("neutral", "payload_kg", "extra_buoyancy_n")
 _CONTROLLER_KEYS = ("diagonal", "neutral")
 _MPPI_KEYS = ("noise_std",)
+_LIMIT_KEYS = ("max_thrust", "min_thrust")
 _ARDUSUB_KEYS = ("frame", "pilot_gain", "throttle_gain", "yaw_scale", "motor_direction", "thrust_to_pwm", "thrust_range")
 ARDUSUB_FRAMES = {"vectored_6dof": 8}  # AP_Motors6DOF frame -> its motor count (warp_mppi.mavlink.ardusub)
 
@@ -124,6 +126,8 @@ class _Spec:
     neutral: bool
     noise_std: np.ndarray | None
     ardusub: dict | None
+    limit_sets: dict[str, tuple[np.ndarray, np.ndarray]] = dataclasses.field(default_factory=dict)
+    action_limits_given: bool = True
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -382,13 +386,48 @@ def _parse(data: dict, ctx: str) -> _Spec:
         if np.any(noise <= 0.0) or np.any(noise > 2.0):
             raise VehicleFileError(ctx, "mppi.noise_std", f"must lie in (0, 2] (fraction of the action limits), got {noise.tolist()}")
     ardusub = _parse_ardusub(ctx, data["ardusub"], thrusters) if "ardusub" in data else None
+    limit_sets = _parse_limit_sets(ctx, data.get("thruster_limits", {}), thrusters, unactuated,
+                                   data.get("action_limits"))  # fmt: skip
     return _Spec(
         name=name, mass=mass, inertia=inertia, r_g=r_g, r_b=r_b, volume=volume, added_mass=added,
         damping_linear=d_lin, damping_quadratic=d_quad, thrusters=thrusters, spheres=spheres, hull=hull,
         density=density, gravity=gravity, action_limits=action_limits, unactuated=unactuated,
         variants=variants, default_buoyancy=default, diagonal=diagonal, neutral=neutral, noise_std=noise,
-        ardusub=ardusub,
+        ardusub=ardusub, limit_sets=limit_sets, action_limits_given=data.get("action_limits") is not None,
     )  # fmt: skip
+
+
+def _parse_limit_sets(ctx: str, value, thrusters: Thrusters, unactuated: tuple[str, ...],
+                      action_limits) -> dict[str, tuple[np.ndarray, np.ndarray]]:  # fmt: skip
+    """The ``thruster_limits`` section: named sets {name: {max_thrust, min_thrust}} that
+    :func:`load` puts in place of the thruster entries' limits (each one number for every thruster or
+    one per thruster); each set is checked as the entries are, and so are the action limits derived
+    from it."""
+    sets = _mapping(ctx, "thruster_limits", value, (), tuple(value) if isinstance(value, dict) else ())
+    n = thrusters.count
+    out = {}
+    for name, item in sets.items():
+        key = f"thruster_limits.{name}"
+        _string(ctx, key, name)
+        item = _mapping(ctx, key, item, _LIMIT_KEYS)
+        cols = []
+        for k in _LIMIT_KEYS:
+            raw = item[k]
+            vals = (_vector(ctx, f"{key}.{k}", raw, n) if isinstance(raw, list)
+                    else np.full(n, _number(ctx, f"{key}.{k}", raw, what=" (N)")))  # fmt: skip
+            cols.append(vals)
+        hi, lo = cols
+        for i in range(n):
+            if not 0.0 < hi[i] <= MAX_THRUST:
+                raise VehicleFileError(ctx, f"{key}.max_thrust", f"must lie in (0, {MAX_THRUST:g}] (N), got {hi[i]:g} "
+                                       f"for thruster {i}")  # fmt: skip
+            if not -MAX_THRUST <= lo[i] <= 0.0:
+                raise VehicleFileError(ctx, f"{key}.min_thrust", f"must lie in [-{MAX_THRUST:g}, 0] (N; negative = "
+                                       f"reverse thrust), got {lo[i]:g} for thruster {i}")  # fmt: skip
+        thr = dataclasses.replace(thrusters, max_thrust=hi, min_thrust=lo)
+        _parse_action_limits(f"{ctx} (thruster_limits {name})", action_limits, thr, unactuated)
+        out[name] = (hi, lo)
+    return out
 
 
 def _parse_ardusub(ctx: str, value, thrusters: Thrusters) -> dict:
@@ -619,7 +658,7 @@ def _scaled(a: np.ndarray, s: np.ndarray | None) -> np.ndarray:
 
 def load(source, *, variant: str = "plant", buoyancy: str | None = None, payload_kg: float = 0.0,
          extra_buoyancy_n: float = 0.0, damping_scale=None, linear_damping_scale=None, quadratic_damping_scale=None,
-         added_mass_scale=None) -> Vehicle:  # fmt: skip
+         added_mass_scale=None, thruster_limits: str | None = None) -> Vehicle:  # fmt: skip
     """Load a vehicle from a built-in name or a YAML vehicle file.
 
     Args:
@@ -643,11 +682,17 @@ def load(source, *, variant: str = "plant", buoyancy: str | None = None, payload
             damping alone, on top of ``damping_scale``.
         added_mass_scale: the same for the added mass M_A (one number or six, in [0.01, 100]);
             M_RB + M_A must stay positive definite.
+        thruster_limits: name of one of the file's ``thruster_limits`` sets, whose ``max_thrust`` and
+            ``min_thrust`` replace every thruster entry's (and, where the file gives no
+            ``action_limits``, the action limits derived from them); None: the entries as written. The
+            BlueROV2 Heavy's are ``"paper"`` (the default: +-30 N, the thrust von Benzon et al. 2022
+            identified its damping with) and ``"t200-16v"`` (Blue Robotics' T200 at 16 V, +51.5 / -39.9 N).
 
     Returns:
         The :class:`Vehicle`; its ``buoyancy`` label is the variant name, or ``"custom"`` when no variant
         applies or ``payload_kg``/``extra_buoyancy_n`` are non-zero. Its ``source`` ends with
-        `` (damping x ..., added mass x ...)`` when a scale modifier applies.
+        `` (damping x ..., added mass x ...)`` when a scale modifier applies, and its
+        ``thruster_limits`` the set's name (None: as written).
 
     Raises:
         VehicleFileError: (a ValueError) naming the file, the key path and the problem.
@@ -693,6 +738,16 @@ def load(source, *, variant: str = "plant", buoyancy: str | None = None, payload
                      if s is not None]  # fmt: skip
     if mass_scale is not None:
         modifiers.append(f"added mass x {_fmt_scale(mass_scale)}")
+    thr, limits = spec.thrusters, spec.action_limits
+    if thruster_limits is not None:
+        if not isinstance(thruster_limits, str) or thruster_limits not in spec.limit_sets:
+            allowed = ", ".join(spec.limit_sets) if spec.limit_sets else "none: the file defines no thruster_limits"
+            raise VehicleFileError(ctx, "thruster_limits", f"unknown thruster limit set {thruster_limits!r}; allowed: {allowed}")
+        hi, lo = spec.limit_sets[thruster_limits]
+        thr = dataclasses.replace(thr, max_thrust=hi, min_thrust=lo)
+        if not spec.action_limits_given:
+            limits = _parse_action_limits(ctx, None, thr, spec.unactuated)
+        modifiers.append(f"thruster limits {thruster_limits}")
     if modifiers:
         label = f"{label} ({', '.join(modifiers)})"
     if variant == "controller":
@@ -703,11 +758,11 @@ def load(source, *, variant: str = "plant", buoyancy: str | None = None, payload
     return Vehicle(
         name=spec.name, variant=variant, buoyancy=tag, mass=mass, inertia=inertia, added_mass=added,
         damping_linear=d_lin, damping_quadratic=d_quad, volume=volume, r_g=spec.r_g, r_b=spec.r_b,
-        thrusters=spec.thrusters, action_limits=spec.action_limits, collision_spheres=spec.spheres,
+        thrusters=thr, action_limits=limits, collision_spheres=spec.spheres,
         hull=spec.hull, unactuated_axes=spec.unactuated,
         buoyancy_variants={k: dataclasses.asdict(v) for k, v in spec.variants.items()},
         density=spec.density, gravity=spec.gravity, source=label, noise_std=spec.noise_std,
-        ardusub=spec.ardusub,
+        ardusub=spec.ardusub, thruster_limits=thruster_limits, thruster_limit_sets=tuple(spec.limit_sets),
     )  # fmt: skip
 
 

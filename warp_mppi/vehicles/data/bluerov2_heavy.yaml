@@ -7,7 +7,8 @@
 # docs/vehicles.md has the table of every number, its source and the conversion.
 name: bluerov2-heavy
 description: >-
-  BlueROV2 Heavy after von Benzon et al. 2022 (Table A1): 13.5 kg, 8 T200 thrusters (16 V limits
+  BlueROV2 Heavy after von Benzon et al. 2022 (Table A1): 13.5 kg, 8 T200 thrusters limited to +-30 N
+  as in the paper's simulator (the thrust its damping was identified with; thruster_limits t200-16v:
   +51.5 / -39.9 N), fresh water. About 1 N heavy as identified ("stock").
 water_density: 1000.0   # kg/m^3, the paper's (fresh-water test tank)
 gravity: 9.82           # m/s^2, the paper's
@@ -31,12 +32,18 @@ quadratic_damping: [141.0, 217.0, 190.0, 1.19, 0.47, 1.5] # N s^2/m^2, N m s^2/r
 # paper's directions (the paper's thrust model is symmetric, so its sign is arbitrary):
 #   T1 front-right, T2 front-left push backwards-outwards; T3 rear-right, T4 rear-left push forwards-outwards;
 #   T5..T8 (front-right, front-left, rear-right, rear-left) push down.
-# Limits: Blue Robotics T200 at 16 V, 5.25 kgf forward and 4.07 kgf reverse (x 9.80665 N/kgf).
+# Limits: +-30 N, the paper's simulator's thrusterLimit.mat (Bebel19/BlueROV2_IOC_matlab
+# Parameters/thrusterLimit.mat: thrustUpperLimit 30, thrustLowerLimit -30). The paper identified the
+# damping below through its own thrust model F(V) = -140.3 V^9 + 389.9 V^7 - 404.1 V^5 + 176.0 V^3 + 8.9 V
+# (its Eq. 18, V in [-1, 1]), which peaks near 30.4 N: with these limits the model reaches the paper's
+# Table 4 top speeds (0.72 / 0.63 / 0.71 m/s in surge / sway / heave; tests/test_thrusters.py).
+# thruster_limits t200-16v: Blue Robotics T200 at 16 V, 5.25 kgf forward and 4.07 kgf reverse
+# (x 9.80665 N/kgf), about 1.33x the authority the damping was identified with.
 # time_constant 0.02 s: the time the paper's third-order thruster response (6136 s + 108700) /
 # (s^3 + 89 s^2 + 9258 s + 108700) takes to reach 63.2 % of a step.
 # The first entry is anchored (&t200) and the others merge it (<<: *t200), overriding position and direction.
 thrusters:
-  - &t200 {max_thrust: 51.4849125, min_thrust: -39.9130655, time_constant: 0.02,
+  - &t200 {max_thrust: 30.0, min_thrust: -30.0, time_constant: 0.02,
            position: [0.156, -0.111, -0.085], direction: [-0.7071067811865475, -0.7071067811865475, 0.0]}
   - {<<: *t200, position: [0.156, 0.111, -0.085], direction: [-0.7071067811865475, 0.7071067811865475, 0.0]}
   - {<<: *t200, position: [-0.156, -0.111, -0.085], direction: [0.7071067811865475, -0.7071067811865475, 0.0]}
@@ -45,8 +52,14 @@ thrusters:
   - {<<: *t200, position: [0.12, 0.218, 0.0], direction: [0.0, 0.0, -1.0]}
   - {<<: *t200, position: [-0.12, -0.218, 0.0], direction: [0.0, 0.0, -1.0]}
   - {<<: *t200, position: [-0.12, 0.218, 0.0], direction: [0.0, 0.0, -1.0]}
-# action_limits: not given, so the thrusters' pure-axis capacity (docs/vehicles.md):
-# about 112.9 N surge and sway, 159.7 N heave, 34.8 / 19.2 / 30.1 N m roll / pitch / yaw.
+# Named limit sets, load("bluerov2-heavy", thruster_limits=...): "paper" is the entries above.
+thruster_limits:
+  paper: {max_thrust: 30.0, min_thrust: -30.0}
+  t200-16v: {max_thrust: 51.4849125, min_thrust: -39.9130655}
+# action_limits: not given, so the thrusters' pure-axis capacity (docs/vehicles.md): with the paper's
+# limits 84.9 N surge and sway, 120 N heave, 26.2 / 14.4 / 22.7 N m roll / pitch / yaw (the paper's
+# Table 4 forces: 85, 85, 120 N, 26, 14, 22 N m); with t200-16v about 112.9 N surge and sway, 159.7 N heave,
+# 34.8 / 19.2 / 30.1 N m roll / pitch / yaw.
 
 # Hull: the Heavy's outer size, length 457, width 575, height 254 mm, assumed centred on the CoG.
 # Collision body: 2 (x) by 3 (y) spheres, each circumscribing a 0.2285 x 0.1917 x 0.254 m block of the box;
@@ -72,9 +85,9 @@ buoyancy_variants:
 default_buoyancy: neutral
 
 controller_model: {diagonal: true, neutral: true}
-# MPPI tuning for this vehicle: its thrusters give about 6x the RexROV2's acceleration per unit of
-# normalised action (113 N on 20 kg in surge against 2500 N on 2643 kg), so the RexROV2's noise of
-# 0.25 shakes it six times harder; 0.1 keeps the closed-loop jitter and steady error small
+# MPPI tuning for this vehicle: its thrusters give about 4.5x the RexROV2's acceleration per unit of
+# normalised action (85 N on 20 kg in surge against 2500 N on 2643 kg; 6x with t200-16v), so the
+# RexROV2's noise of 0.25 shakes it that much harder; 0.1 keeps the closed-loop jitter and steady error small
 # (docs/results.md, BlueROV2 Heavy).
 mppi: {noise_std: 0.1}
 
