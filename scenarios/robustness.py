@@ -1,12 +1,13 @@
 """Robustness suite on the obstacle layout: constant 0.3 m/s current across the path, one failed
-thruster, Gaussian noise on the measured state, a plant whose buoyancy differs from the MPPI model
+thruster (from the start: thruster; at a random time in the first half of the run: thruster-midrun,
+a random thruster), Gaussian noise on the measured state, a plant whose buoyancy differs from the MPPI model
 (negative or positive while the model is neutral), and a plant whose hydrodynamics differ from it
 (mismatch: per-axis damping scales drawn log-uniformly in [0.5, 2], added-mass scales uniformly in
 [0.7, 1.5], per seed). Success = final position error < 0.2 m with no hull collision (on a path or
 trajectory also: completed); every condition runs over --seeds seeds for MPPI, PID and cascade PID.
 --layout runs the suite on another task (e.g. ``survey``).
 
-    python scenarios/robustness.py [--seeds 20] [--conditions current thruster noise buoyancy mismatch]
+    python scenarios/robustness.py [--seeds 20] [--conditions current thruster thruster-midrun noise buoyancy mismatch]
         [--controllers mppi pid cascade] [--layout obstacles] [--device cpu] [--duration S] [--out DIR]
         [--batch N] [--ray ADDRESS]
 
@@ -26,13 +27,13 @@ from warp_mppi.experiments.study import (
 )
 from warp_mppi.experiments import CONTROLLERS, get_scenario
 
-CONDITIONS = ("current", "thruster", "noise", "buoyancy", "mismatch")
+CONDITIONS = ("current", "thruster", "thruster-midrun", "noise", "buoyancy", "mismatch")
 STATE_NOISE = (0.05,) * 3 + (0.005,) * 4 + (0.02,) * 6  # m, quaternion units, m/s and rad/s
 
 
-def condition_case(condition: str, seed: int, thrusters: int) -> dict:
+def condition_case(condition: str, seed: int, thrusters: int, duration: float) -> dict:
     """Scenario changes for ``condition`` and ``seed`` (the seed varies the disturbance too) on a
-    vehicle with ``thrusters`` thrusters."""
+    vehicle with ``thrusters`` thrusters, in a run of ``duration`` s."""
     rng = np.random.default_rng(seed)
     if condition == "current":
         angle = np.pi / 2 + rng.uniform(-np.pi / 6, np.pi / 6)  # across the path, +-30 deg
@@ -42,6 +43,10 @@ def condition_case(condition: str, seed: int, thrusters: int) -> dict:
         health = [1.0] * thrusters
         health[seed % thrusters] = 0.0
         return {"scenario_changes": {"thruster_health": tuple(health)}}
+    if condition == "thruster-midrun":  # a random thruster fails at a random time (0.1 s steps) in the first half
+        thruster = int(rng.integers(thrusters))
+        time = round(float(rng.uniform(0.0, 0.5 * duration)), 1)
+        return {"scenario_changes": {"thruster_faults": ((time, thruster, 0.0),)}}
     if condition == "noise":
         return {"state_noise": STATE_NOISE}
     if condition == "mismatch":  # damping (linear and quadratic together) and added mass, per axis
@@ -56,23 +61,25 @@ def main(argv=None) -> int:
     add_batch_arguments(p)
     p.add_argument("--seeds", type=positive_int, default=20, help="runs per condition and controller, seeds 0 ... N-1 (20)")
     p.add_argument("--conditions", nargs="+", default=list(CONDITIONS), choices=CONDITIONS,
-                   help="conditions to run (default: all four)")
+                   help="conditions to run (default: all)")
     p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS,
                    help="controllers to run (default: all)")
     p.add_argument("--layout", default="obstacles", help="the task: a built-in name or a scenario file (default obstacles)")
     args = p.parse_args(argv)
     thrusters = vehicles.load(args.vehicle or "rexrov2").thrusters.count
+    layout = get_scenario(args.layout, **({"vehicle": args.vehicle} if args.vehicle else {}))
+    duration = args.duration if args.duration is not None else layout.duration
     cases = []
     for cond in args.conditions:
         for ctl in args.controllers:
             for seed in range(args.seeds):
                 case = {"scenario_name": args.layout, "controller": ctl, "buoyancy": None, "seed": seed}
-                case.update(condition_case(cond, seed, thrusters))
+                case.update(condition_case(cond, seed, thrusters, duration))
                 case["label"] = cond
                 cases.append(case)
     results = run_study(args, cases, stem=lambda c: f"robust_{c['label']}_{c['controller']}_seed{c['seed']}",
                         tables=[f"robustness_{args.layout}"])
-    mission = get_scenario(args.layout, **({"vehicle": args.vehicle} if args.vehicle else {})).reference is not None
+    mission = layout.reference is not None
     rows = []
     for cond in args.conditions:
         for ctl in args.controllers:

@@ -88,3 +88,82 @@ def test_bluerov2_top_speeds_are_the_papers_table_4_with_its_thrust(limits):
         assert np.allclose(speeds, TABLE4_SPEED, atol=0.01), speeds
     else:
         assert np.all(np.array(speeds) > np.array(TABLE4_SPEED) * 1.09), speeds
+
+
+# -- thruster faults during a run ---------------------------------------------------------------------
+
+
+def test_thruster_faults_are_validated_naming_the_entry():
+    from warp_mppi.experiments import get_scenario
+
+    sc = get_scenario("forward", duration=10.0, thruster_faults=[{"time": 5.0, "thruster": 2, "health": 0.0}])
+    assert sc.thruster_faults == ((5.0, 2, 0.0),)
+    assert np.array_equal(sc.health_at(4.9), np.ones(6)) and sc.health_at(5.0)[2] == 0.0
+    for faults, match in (
+        ([(5.0, 6, 0.0)], r"thruster_faults\[0\]\.thruster must be .*5"),  # the RexROV2 has 6: 0 ... 5
+        ([(5.0, 1, 1.5)], r"thruster_faults\[0\]\.health"),
+        ([(11.0, 1, 0.0)], r"thruster_faults\[0\]\.time"),
+        ([(-1.0, 1, 0.0)], r"thruster_faults\[0\]\.time"),
+        ([(5.0, 1, 0.0), (2.0, 0, 0.0)], "increasing time order"),
+        ([{"time": 1.0, "thruster": 0}], r"thruster_faults\[0\] must have the keys time, thruster, health; missing \['health'\]"),
+        ([(1.0, 0)], r"thruster_faults\[0\] must be \(time, thruster, health\)"),
+        ([(1.0, 0.5, 0.0)], r"thruster_faults\[0\]\.thruster must be an integer"),
+    ):
+        with pytest.raises((ValueError, TypeError), match=match):
+            get_scenario("forward", duration=10.0, thruster_faults=faults)
+
+
+def test_scenario_file_takes_thruster_faults(tmp_path):
+    from warp_mppi.experiments import load_scenario
+
+    p = tmp_path / "s.yaml"
+    p.write_text("name: s\nwaypoints: [[1.0, 0.0, -50.0]]\nduration: 10.0\nvehicle: bluerov2-heavy\n"
+                 "thruster_faults: [{time: 5.0, thruster: 7, health: 0.0}, {time: 6.0, thruster: 7, health: 0.5}]\n")
+    sc = load_scenario(p)
+    assert sc.thruster_faults == ((5.0, 7, 0.0), (6.0, 7, 0.5)) and sc.health_at(7.0)[7] == 0.5
+    p.write_text("name: s\nwaypoints: [[1.0, 0.0, -50.0]]\nthruster_faults: [{time: 5.0, thruster: 8, health: 0.0}]\n"
+                 "vehicle: bluerov2-heavy\n")
+    with pytest.raises(ValueError, match=r"s\.yaml: thruster_faults\[0\]\.thruster"):
+        load_scenario(p)
+    p.write_text("name: s\nwaypoints: [[1.0, 0.0, -50.0]]\nthruster_faults: [{time: true, thruster: 1, health: 0.0}]\n")
+    with pytest.raises(ValueError, match=r"thruster_faults\[0\]\.time must be a number"):
+        load_scenario(p)
+    p.write_text("name: s\nwaypoints: [[1.0, 0.0, -50.0]]\nthruster_faults: [[5.0, 1, 0.0]]\n")
+    with pytest.raises(ValueError, match="thruster_faults must be a list of"):
+        load_scenario(p)
+
+
+def test_a_thruster_fault_stops_its_thrust_from_its_time_in_run_and_run_batch():
+    from warp_mppi.experiments import get_scenario, make_controller, run, run_batch
+
+    sc = get_scenario("forward", duration=3.0, thruster_faults=((1.5, 4, 0.0),))
+    single = run(sc, make_controller("pid", sc))
+    before, after = single.thrusts[:15, 4], single.thrusts[15:, 4]  # step k ends at (k + 1) 0.1 s
+    # commanded thrust zero from the fault on: what it delivers decays with the thruster's 0.05 s lag
+    assert np.abs(before).max() > 500.0 and np.all(np.abs(after[2:]) < 0.01 * np.abs(before).max())
+    assert np.all(np.diff(np.abs(after)) < 0.0)
+    healthy = run(sc.replace(thruster_faults=()), make_controller("pid", sc))
+    assert np.array_equal(healthy.thrusts[:15], single.thrusts[:15]) and not np.allclose(healthy.states, single.states)
+    batch = run_batch([sc, sc.replace(thruster_faults=())], controllers="pid")
+    np.testing.assert_allclose(batch[0].states, single.states, atol=1e-9)
+    np.testing.assert_allclose(batch[1].states, healthy.states, atol=1e-9)
+
+
+def test_robustness_thruster_midrun_fails_a_random_thruster_in_the_first_half(monkeypatch, capsys, tmp_path):
+    import runpy
+
+    from scripts import ROOT, run_script
+
+    condition_case = runpy.run_path(str(ROOT / "scenarios" / "robustness.py"))["condition_case"]
+    faults = [condition_case("thruster-midrun", seed, 8, 60.0)["scenario_changes"]["thruster_faults"] for seed in range(40)]
+    assert all(len(f) == 1 and 0.0 <= f[0][0] <= 30.0 and f[0][2] == 0.0 for f in faults)
+    assert len({f[0][1] for f in faults}) == 8 and len({f[0][0] for f in faults}) > 30  # every thruster, many times
+    assert faults[3] == condition_case("thruster-midrun", 3, 8, 60.0)["scenario_changes"]["thruster_faults"]
+    args = ["--duration", "1.0", "--seeds", "2", "--conditions", "thruster-midrun", "--controllers", "pid",
+            "--out", str(tmp_path)]  # fmt: skip
+    assert run_script("robustness.py", args, monkeypatch) == 0
+    assert "| thruster-midrun | pid | " in capsys.readouterr().out
+    (time, thruster, _), = condition_case("thruster-midrun", 1, 6, 1.0)["scenario_changes"]["thruster_faults"]
+    rows = np.loadtxt(tmp_path / "robust_thruster-midrun_pid_seed1.csv", delimiter=",", skiprows=1, usecols=range(26))
+    f = rows[:, 20 + thruster]  # its thrust: pushing before the fault, decaying after it
+    assert np.abs(f[rows[:, 0] < time]).max() > 50.0 and abs(f[-1]) < 0.2 * np.abs(f[rows[:, 0] < time]).max()

@@ -265,6 +265,7 @@ class _BatchRun:
         wp_i = np.zeros(E, dtype=int)
         multi = [i for i, sc in enumerate(scenarios) if len(sc.waypoints) > 1]
         pushes = {i: list(sc.external_forces) for i, sc in enumerate(scenarios) if sc.external_forces}
+        faults = {i: list(sc.thruster_faults) for i, sc in enumerate(scenarios) if sc.thruster_faults}
         faulty = [i for i in range(E) if self.faults[i] is not None]
         mppi = np.array(self.mppi, dtype=int)
         u = np.zeros((E, 6))
@@ -288,6 +289,15 @@ class _BatchRun:
                     dirty.add(g)
             for g in dirty:
                 self.groups[g][2].set_external_force(external[g])
+            dirty = set()
+            for i, schedule in faults.items():
+                if schedule and schedule[0][0] <= k * period + 1e-9:
+                    while schedule and schedule[0][0] <= k * period + 1e-9:
+                        schedule.pop(0)
+                    dirty.add(where[i][0])
+            for g in dirty:  # the health of every environment of the group, from its scenario at this time
+                rows = self.groups[g][0]
+                self.groups[g][2].set_thruster_health([scenarios[i].health_at(k * period) for i in rows])
             for i in multi:
                 sc = scenarios[i]
                 if wp_i[i] < len(sc.waypoints) - 1 and np.linalg.norm(x[i, :3] - sc.waypoints[wp_i[i]][:3]) < sc.switch_distance:

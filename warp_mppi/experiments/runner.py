@@ -121,9 +121,14 @@ def run(
     noise = None if state_noise is None else np.asarray(state_noise, float)
     rng = rng or np.random.default_rng(0)
     pushes = list(scenario.external_forces)
+    faults = list(scenario.thruster_faults)
     for k in range(steps):
         while pushes and pushes[0][0] <= k * scenario.control_period + 1e-9:
             sim.set_external_force(pushes.pop(0)[1])
+        if faults and faults[0][0] <= k * scenario.control_period + 1e-9:
+            while faults and faults[0][0] <= k * scenario.control_period + 1e-9:
+                faults.pop(0)
+            sim.set_thruster_health(scenario.health_at(k * scenario.control_period))
         if wp_i < n - 1 and np.linalg.norm(x[:3] - scenario.waypoints[wp_i][:3]) < scenario.switch_distance:
             wp_i += 1
             controller.set_goal(scenario.waypoints[wp_i])

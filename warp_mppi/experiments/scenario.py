@@ -54,6 +54,10 @@ class Scenario:
             tether, a step disturbance); empty for none.
         thruster_health: per-thruster health (one value per thruster of the vehicle) in [0, 1], or
             None for all healthy.
+        thruster_faults: faults during the run: ((time, thruster, health), ...), from time t (s, in
+            [0, duration]) on thruster ``thruster`` (0-based, in the order of the vehicle file's
+            ``thrusters`` list) delivers ``health`` (in [0, 1]) of its thrust, until a later entry for
+            it; in increasing time order; empty for none. :meth:`health_at` gives the health at a time.
         plant_damping_scale: factors (one, or six per axis) on the plant's linear and quadratic damping
             while MPPI's model keeps the file's (``damping_scale`` of :func:`warp_mppi.vehicles.load`), or None.
         plant_added_mass_scale: factors (one or six) on the plant's added mass, or None.
@@ -74,6 +78,7 @@ class Scenario:
     switch_distance: float = 0.5
     external_forces: tuple = ()
     thruster_health: tuple | None = None
+    thruster_faults: tuple = ()
     path: Path | None = None
     trajectory: Trajectory | None = None
     plant_damping_scale: tuple | None = None
@@ -145,6 +150,17 @@ class Scenario:
             if np.any(h > 1.0):
                 raise ValueError(f"thruster_health must lie in [0, 1], got {h.tolist()}")
             set_("thruster_health", tuple(h))
+        set_("thruster_faults", _check_faults(self.thruster_faults, plant, duration))
+
+    def health_at(self, time: float) -> np.ndarray:
+        """(n,) the plant's thruster health at ``time`` (s): ``thruster_health`` (or all 1) with the
+        ``thruster_faults`` of times <= ``time`` applied in order."""
+        n = self.plant_vehicle().thrusters.count
+        h = np.array(self.thruster_health if self.thruster_health is not None else (1.0,) * n)
+        for t, i, value in self.thruster_faults:
+            if t <= time + 1e-9:
+                h[i] = value
+        return h
 
     @property
     def reference(self) -> Path | Trajectory | None:
@@ -162,6 +178,33 @@ class Scenario:
 
     def replace(self, **changes) -> Scenario:
         return dataclasses.replace(self, **changes)
+
+
+def _check_faults(faults, plant: Vehicle, duration: float) -> tuple:
+    """``thruster_faults`` as ((time, thruster, health), ...), each checked (ValueError naming the entry)."""
+    if isinstance(faults, (str, bytes, dict)) or not hasattr(faults, "__iter__"):
+        raise ValueError(f"thruster_faults must be a sequence of (time, thruster, health), got {faults!r}")
+    n = plant.thrusters.count if plant.thrusters is not None else 0
+    out = []
+    for i, entry in enumerate(faults):
+        if isinstance(entry, dict):
+            missing = sorted({"time", "thruster", "health"} - set(entry))
+            extra = sorted(set(entry) - {"time", "thruster", "health"})
+            if missing or extra:
+                raise ValueError(f"thruster_faults[{i}] must have the keys time, thruster, health"
+                                 + (f"; missing {missing}" if missing else "") + (f"; unknown {extra}" if extra else ""))
+            entry = (entry["time"], entry["thruster"], entry["health"])
+        if not isinstance(entry, (tuple, list)) or len(entry) != 3:
+            raise ValueError(f"thruster_faults[{i}] must be (time, thruster, health), got {entry!r}")
+        if n == 0:
+            raise ValueError(f"thruster_faults needs a vehicle with thrusters; {plant.name} has none")
+        t = checks.number(f"thruster_faults[{i}].time (s)", entry[0], low=0.0, high=duration)
+        j = checks.integer(f"thruster_faults[{i}].thruster", entry[1], 0, n - 1)
+        h = checks.number(f"thruster_faults[{i}].health", entry[2], low=0.0, high=1.0)
+        out.append((t, j, h))
+    if [t for t, _, _ in out] != sorted(t for t, _, _ in out):
+        raise ValueError("thruster_faults must be in increasing time order")
+    return tuple(out)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -270,7 +313,8 @@ SCENARIOS: dict[str, _BuiltIn] = {
 
 _FILE_KEYS = {
     "name", "waypoints", "start", "vehicle", "buoyancy", "obstacles", "duration", "control_period", "physics_dt",
-    "current", "state_weights", "switch_distance", "thruster_health", "external_forces", "description", "path",
+    "current", "state_weights", "switch_distance", "thruster_health", "thruster_faults", "external_forces",
+    "description", "path",
     "trajectory",
     "plant_damping_scale", "plant_added_mass_scale",
 }  # fmt: skip
@@ -318,11 +362,14 @@ def _check_file_values(data: dict, p: pathlib.Path, label: str = "scenario file"
             todo += reversed([(f"{where}[{i}]", item, key) for i, item in enumerate(v)])
         elif isinstance(v, dict) and key == "obstacles" and where.count("[") == 1 and "." not in where:
             todo += reversed([(f"{where}.{k}", item, key) for k, item in v.items()])
+        elif isinstance(v, dict) and key == "thruster_faults" and where.count("[") == 1 and "." not in where:
+            todo += reversed([(f"{where}.{k}", item, key) for k, item in v.items()])
         elif isinstance(v, dict) and where in ("path", "trajectory"):
             todo += reversed([(f"{where}.{k}", item, key) for k, item in v.items()])
         else:
             what = "an object" if isinstance(v, dict) else f"a {type(v).__name__}"
             kind = ("a list of obstacle objects" if where == "obstacles" else "a mapping" if where in ("path", "trajectory")
+                    else "a list of {time, thruster, health} objects" if where == "thruster_faults"
                     else "a number or a list of numbers")  # fmt: skip
             raise ValueError(f"{label} {p}: {where} must be {kind}, not {what}")
 
@@ -379,7 +426,7 @@ def load_scenario(path) -> Scenario:
     from the scenario file's folder), ``buoyancy``, ``obstacles`` (list of ``{"type": "cylinder", "p1", "p2",
     "radius"}`` or ``{"type": "sphere", "center", "radius"}``), ``duration``, ``control_period``,
     ``physics_dt``, ``current``, ``state_weights``, ``switch_distance``, ``thruster_health``,
-    ``description``. Errors name the file and the offending key: values of the wrong kind (``true``
+    ``thruster_faults`` (``[{time: s, thruster: 0-based index, health: 0..1}, ...]``), ``description``. Errors name the file and the offending key: values of the wrong kind (``true``
     as a radius, a string for a number), files over 16 MiB or nested too deeply are refused.
     """
     p = pathlib.Path(path)
@@ -410,6 +457,11 @@ def load_scenario(path) -> Scenario:
     fields["obstacles"] = tuple(
         obstacle_from_dict(o, f"scenario file {p}: obstacles[{i}]") for i, o in enumerate(data.get("obstacles", []))
     )
+    if "thruster_faults" in data:
+        faults = data["thruster_faults"]
+        if not isinstance(faults, list) or not all(isinstance(f, dict) for f in faults):
+            raise ValueError(f"scenario file {p}: thruster_faults must be a list of {{time, thruster, health}} objects")
+        fields["thruster_faults"] = tuple(faults)
     vehicle = data.get("vehicle")
     if isinstance(vehicle, str) and not vehicles.is_builtin(vehicle) and not pathlib.Path(vehicle).is_absolute():
         fields["vehicle"] = str(p.parent / vehicle)
