@@ -79,8 +79,12 @@ def plant_step_kernel(
     method: int,
     states: wp.array(dtype=vec13),
     thrusts: wp.array2d(dtype=float),
+    thrust_commands: wp.array2d(dtype=float),
+    direct: int,
 ):
-    """Advance env ``i`` by ``substeps`` steps of ``physics_dt`` under a held wrench command.
+    """Advance env ``i`` by ``substeps`` steps of ``physics_dt`` under a held wrench command (or, with
+    ``direct``, the held per-thruster commands ``thrust_commands[i, j]`` (N), clipped to each
+    thruster's limits instead of allocated from the wrench).
 
     ``health[i, j]`` scales thruster j's delivered thrust (1 healthy, 0 failed); ``currents[i]`` is the
     world current (m/s) and ``external[i]`` an external load (world force N, body moment N m). States
@@ -96,7 +100,12 @@ def plant_step_kernel(
             x = integrate(model, x, commands[i], c, d, physics_dt, method, has_c)
         states[i] = x
         return
-    f_cmd = allocate(act, commands[i])
+    f_cmd = thrust_vector()
+    if direct != 0:
+        for j in range(act.count):
+            f_cmd[j] = wp.clamp(thrust_commands[i, j], act.min_thrust[j], act.max_thrust[j])
+    else:
+        f_cmd = allocate(act, commands[i])
     f = thrust_vector()
     decay = thrust_vector()
     for j in range(act.count):

@@ -4,6 +4,8 @@ environment dimension on every per-environment array)."""
 
 import warp as wp
 
+from .thrusters import ThrusterSpace, emit_thrusts
+
 wp.set_module_options({"enable_backward": False})
 
 # Layout of a row of the controller's `out` array (E, OUT_SIZE) (one copy to the host per command).
@@ -16,7 +18,8 @@ OUT_MAX_COST = wp.constant(10)  # max of the finite costs
 OUT_INFEASIBLE = wp.constant(11)  # samples with a non-finite cost
 OUT_COLLIDED = wp.constant(12)  # samples that hit an obstacle
 OUT_STATUS = wp.constant(13)  # 0 ok, 1 no finite cost: the plan is steered by the escape costs
-OUT_SIZE = 14
+OUT_THRUST = wp.constant(14)  # thruster space: the commanded thrust of each thruster (N), up to 18
+OUT_SIZE = 32
 
 TAIL_ZEROS = wp.constant(0)
 TAIL_HOLD = wp.constant(1)  # repeat the last step of the plan
@@ -175,19 +178,20 @@ def update_kernel(
 @wp.func
 def smoothed_row(
     plan: wp.array(dtype=wp.spatial_vector), filter_matrix: wp.array2d(dtype=float), tail: int,
-    hold: wp.spatial_vector, r: int,
+    hold: wp.spatial_vector, r: int, per_step: int, slot: int,
 ):
-    """clip(sum_j A[r, j] X_j) for X = [U_0..U_{T-1}, tail] of one environment; the tail is zero,
-    U_{T-1} or ``hold``."""
-    horizon = plan.shape[0]
+    """clip(sum_j A[r, j] X_j) for X = [U_0..U_{T-1}, tail] of one environment and one ``slot`` of the
+    ``per_step`` six-vectors of each step (the plan's step j, slot s at j per_step + s); the tail is
+    zero, U_{T-1} or ``hold``."""
+    horizon = plan.shape[0] // per_step
     last = wp.spatial_vector()
     if tail == TAIL_HOLD:
-        last = plan[horizon - 1]
+        last = plan[(horizon - 1) * per_step + slot]
     elif tail == TAIL_HOVER:
         last = hold
     acc = filter_matrix[r, horizon] * last
     for j in range(horizon):
-        acc += filter_matrix[r, j] * plan[j]
+        acc += filter_matrix[r, j] * plan[j * per_step + slot]
     for i in range(6):
         acc[i] = wp.clamp(acc[i], -1.0, 1.0)
     return acc
@@ -223,7 +227,7 @@ def smooth_commit_block_kernel(
     e = i // rows
     r = i - e * rows
     a = filters[filter_index[e]]
-    row = wp.untile(wp.tile(smoothed_row(plan[e], a, tail, hold[e], r), preserve_type=True))
+    row = wp.untile(wp.tile(smoothed_row(plan[e], a, tail, hold[e], r, 1, 0), preserve_type=True))
     if r == 0:
         emit_command(row, action_scale, out[e], seed, e)
     else:
@@ -237,35 +241,56 @@ def smooth_shift_kernel(
     filter_index: wp.array(dtype=int),
     tail: int,
     hold: wp.array(dtype=wp.spatial_vector),
+    slots: int,
+    hold_thrusts: wp.array2d(dtype=wp.spatial_vector),
     smoothed: wp.array2d(dtype=wp.spatial_vector),
 ):
     """smoothed[e, r] = clip(sum_j A_e[r, j] X_ej) for X_e = [U_e0..U_e,T-1, tail] (launch with
-    dim = E * (T+1), one thread per environment and row r).
+    dim = E * (T+1) * max(slots, 1), one thread per environment, row r and slot).
 
     Row 0 is the command, rows 1..T the next plan; A_e = ``filters[filter_index[e]]`` is
-    Savitzky-Golay or the identity.
+    Savitzky-Golay or the identity. In the thruster space (``slots`` >= 1, kernels/thrusters.py) each
+    slot is smoothed on its own, row r's slot s at r slots + s, with the tail "hover" from
+    ``hold_thrusts[e, s]``.
     """
     i = wp.tid()
-    rows = plan.shape[1] + 1
+    per_step = wp.max(slots, 1)
+    rows = plan.shape[1] + per_step
     e = i // rows
-    r = i - e * rows
-    smoothed[e, r] = smoothed_row(plan[e], filters[filter_index[e]], tail, hold[e], r)
+    q = i - e * rows
+    r = q // per_step
+    sl = q - r * per_step
+    held = hold[e]
+    if slots > 0:
+        held = hold_thrusts[e, sl]
+    smoothed[e, q] = smoothed_row(plan[e], filters[filter_index[e]], tail, held, r, per_step, sl)
 
 
 @wp.kernel
 def commit_kernel(
     smoothed: wp.array2d(dtype=wp.spatial_vector),
     action_scale: wp.spatial_vector,
+    slots: int,
+    thrusters: ThrusterSpace,
+    health: wp.array2d(dtype=float),
     plan: wp.array2d(dtype=wp.spatial_vector),
     out: wp.array2d(dtype=float),
     seed: wp.array(dtype=int),
 ):
     """plan[e] <- smoothed[e, 1..T]; out[e, command] <- smoothed[e, 0] in physical units; environment
-    e's next seed (launch with dim = E * T, one thread per environment and step t)."""
+    e's next seed (launch with dim = E * T * max(slots, 1), one thread per environment and plan
+    entry). In the thruster space (``slots`` >= 1) row 0 is ``slots`` entries: their thrusts go to
+    out[e, OUT_THRUST + i] and the wrench the model expects from them with ``health[e]`` to the
+    command (kernels/thrusters.py)."""
     i = wp.tid()
-    horizon = plan.shape[1]
-    e = i // horizon
-    t = i - e * horizon
-    plan[e, t] = smoothed[e, t + 1]
+    per_step = wp.max(slots, 1)
+    n = plan.shape[1]
+    e = i // n
+    t = i - e * n
+    plan[e, t] = smoothed[e, t + per_step]
     if t == 0:
-        emit_command(smoothed[e, 0], action_scale, out[e], seed, e)
+        if slots == 0:
+            emit_command(smoothed[e, 0], action_scale, out[e], seed, e)
+        else:
+            emit_thrusts(smoothed[e], slots, thrusters, health, e, action_scale, out[e], OUT_THRUST)
+            seed[e] = seed[e] + 1

@@ -6,6 +6,7 @@ from .costs import CostWeights, Obstacle, collision_depth, stage_cost, terminal_
 from .dynamics import (
     ModelCorrection, VehicleModel, corrected_model, current_flag, integrate, model_current, state_position, vec13,
 )
+from .thrusters import ThrusterSpace, slot_wrench, thruster_columns, thruster_matrix
 
 # CUDA only (Warp ignores it for CPU builds): approximate division, square root and logarithm. The
 # rollout of K = 2000 samples is latency-bound on a GPU; this takes a command from 0.131 to 0.097 ms on
@@ -121,7 +122,13 @@ class RolloutInputs:
     estimator learnt, added to the model's, :func:`~kernels.dynamics.corrected_model` and
     :func:`~kernels.dynamics.model_current`) and the first ``obstacle_count[e]`` obstacles of
     ``obstacles[e, :]``; the model and the ``body`` spheres are shared. Outputs: costs[e, k],
-    noise[e, :, k], collided[e, k], escape[e, k] and, if ``store_positions``, positions[e, k, 0..T]."""
+    noise[e, :, k], collided[e, k], escape[e, k] and, if ``store_positions``, positions[e, k, 0..T].
+
+    Action space (kernels/thrusters.py): ``slots`` 0 samples the body wrench (six normalised
+    components, scaled by ``sampling[e].action_scale``); ``slots`` S >= 1 samples one command per
+    thruster of ``thrusters``, S six-vectors per step (the plan and the noise then hold T S entries per
+    environment, step t's slot j at t S + j), with noise std ``action_std[e, j]``, control weight
+    ``action_weight[e, j]`` and health ``health[e, i]`` of thruster i."""
 
     model: VehicleModel
     weights: wp.array(dtype=CostWeights)
@@ -142,6 +149,51 @@ class RolloutInputs:
     collided: wp.array2d(dtype=int)
     escape: wp.array2d(dtype=float)
     positions: wp.array3d(dtype=wp.vec3)
+    slots: int
+    thrusters: ThrusterSpace
+    action_std: wp.array2d(dtype=wp.spatial_vector)
+    action_weight: wp.array2d(dtype=wp.spatial_vector)
+    health: wp.array2d(dtype=float)
+
+
+@wp.func
+def thruster_step(
+    model: VehicleModel,
+    weights: CostWeights,
+    sampling: Sampling,
+    forward: thruster_matrix,
+    reverse: thruster_matrix,
+    x: vec13,
+    goal: vec13,
+    u0: wp.spatial_vector,
+    u1: wp.spatial_vector,
+    u2: wp.spatial_vector,
+    e0: wp.spatial_vector,
+    e1: wp.spatial_vector,
+    e2: wp.spatial_vector,
+    w0: wp.spatial_vector,
+    w1: wp.spatial_vector,
+    w2: wp.spatial_vector,
+    slots: int,
+    current: wp.vec3,
+    disturbance: wp.spatial_vector,
+    method: int,
+    has_current: int,
+):
+    """:func:`sample_step` of the thruster space: slots u_j + e_j (j < ``slots``, at most 3) through
+    the thruster columns (kernels/thrusters.py) to the wrench, the state integrated over
+    ``sampling.dt``, and the stage plus control cost q(x_t+1, goal) + sum_j (w_j u_j) . e_j. Returns
+    (x_t+1, cost)."""
+    tau = slot_wrench(forward, reverse, u0 + e0, 0)
+    ctrl = wp.dot(wp.cw_mul(w0, u0), e0)
+    if slots > 1:
+        tau = tau + slot_wrench(forward, reverse, u1 + e1, 1)
+        ctrl = ctrl + wp.dot(wp.cw_mul(w1, u1), e1)
+    if slots > 2:
+        tau = tau + slot_wrench(forward, reverse, u2 + e2, 2)
+        ctrl = ctrl + wp.dot(wp.cw_mul(w2, u2), e2)
+    y = integrate(model, x, tau, current, disturbance, sampling.dt, method, has_current)
+    return y, stage_cost(y, goal, weights) + ctrl
 
 
 @wp.kernel
@@ -160,7 +212,9 @@ def rollout_kernel(args: RolloutInputs, sample_offset: int):
     n = args.costs.shape[1]
     e = i // n
     k = i - e * n
-    horizon = args.plan.shape[1]
+    slots = args.slots
+    per_step = wp.max(slots, 1)
+    horizon = args.plan.shape[1] // per_step
     w = args.weights[e]
     sp = args.sampling[e]
     x = args.x0[e]
@@ -174,13 +228,44 @@ def rollout_kernel(args: RolloutInputs, sample_offset: int):
     total = float(0.0)
     hit = int(0)
     esc = float(0.0)
+    forward = thruster_matrix()
+    reverse = thruster_matrix()
+    if slots > 0:
+        forward = thruster_columns(args.thrusters, args.health, e, True)
+        reverse = thruster_columns(args.thrusters, args.health, e, False)
     if args.store_positions != 0:
         args.positions[e, k, 0] = state_position(x)
     for t in range(horizon):
-        eps = sample_noise(s, k, t, horizon, sp.noise_std)
-        args.noise[e, t, k] = eps
         g = args.reference[e, t]
-        x, step_cost = sample_step(model, w, sp, x, g, args.plan[e, t], eps, c, d, sp.method, has_c)
+        step_cost = float(0.0)
+        if slots == 0:
+            eps = sample_noise(s, k, t, horizon, sp.noise_std)
+            args.noise[e, t, k] = eps
+            x, step_cost = sample_step(model, w, sp, x, g, args.plan[e, t], eps, c, d, sp.method, has_c)
+        else:
+            u = wp.spatial_vector()
+            ep = wp.spatial_vector()
+            u1 = u
+            u2 = u
+            e1 = u
+            e2 = u
+            w1 = u
+            w2 = u
+            ep = sample_noise(s, k, t * slots, horizon * slots, args.action_std[e, 0])
+            args.noise[e, t * slots, k] = ep
+            u = args.plan[e, t * slots]
+            if slots > 1:
+                e1 = sample_noise(s, k, t * slots + 1, horizon * slots, args.action_std[e, 1])
+                args.noise[e, t * slots + 1, k] = e1
+                u1 = args.plan[e, t * slots + 1]
+                w1 = args.action_weight[e, 1]
+            if slots > 2:
+                e2 = sample_noise(s, k, t * slots + 2, horizon * slots, args.action_std[e, 2])
+                args.noise[e, t * slots + 2, k] = e2
+                u2 = args.plan[e, t * slots + 2]
+                w2 = args.action_weight[e, 2]
+            x, step_cost = thruster_step(model, w, sp, forward, reverse, x, g, u, u1, u2, ep, e1, e2,
+                                         args.action_weight[e, 0], w1, w2, slots, c, d, sp.method, has_c)  # fmt: skip
         p = state_position(x)
         if args.store_positions != 0:
             args.positions[e, k, t + 1] = p
@@ -189,7 +274,7 @@ def rollout_kernel(args: RolloutInputs, sample_offset: int):
         if depth >= 0.0:
             hit = 1
             esc = ESCAPE_STEP * float(horizon - t) + depth
-            for r in range(t + 1, horizon):
+            for r in range((t + 1) * per_step, horizon * per_step):
                 args.noise[e, r, k] = wp.spatial_vector()
             if args.store_positions != 0:
                 for r in range(t + 2, horizon + 1):
@@ -229,5 +314,38 @@ def plan_rollout_kernel(
     states[e, 0] = x
     for t in range(plan.shape[1]):
         tau = wp.cw_mul(clip_action(plan[e, t]), sp.action_scale)
+        x = integrate(m, x, tau, c, disturbance[e], sp.dt, sp.method, has_c)
+        states[e, t + 1] = x
+
+
+@wp.kernel
+def plan_rollout_thrusters_kernel(
+    model: VehicleModel,
+    sampling: wp.array(dtype=Sampling),
+    x0: wp.array(dtype=vec13),
+    plan: wp.array2d(dtype=wp.spatial_vector),
+    current: wp.array(dtype=wp.vec3),
+    disturbance: wp.array(dtype=wp.spatial_vector),
+    correction: wp.array(dtype=ModelCorrection),
+    thrusters: ThrusterSpace,
+    health: wp.array2d(dtype=float),
+    slots: int,
+    env_offset: int,
+    states: wp.array2d(dtype=vec13),
+):
+    """:func:`plan_rollout_kernel` of a thruster-space plan (``slots`` six-vectors per step)."""
+    e = wp.tid() + env_offset
+    sp = sampling[e]
+    x = x0[e]
+    c = model_current(current[e], correction[e])
+    has_c = current_flag(c)
+    m = corrected_model(model, correction[e])
+    forward = thruster_columns(thrusters, health, e, True)
+    reverse = thruster_columns(thrusters, health, e, False)
+    states[e, 0] = x
+    for t in range(plan.shape[1] // slots):
+        tau = wp.spatial_vector()
+        for j in range(slots):
+            tau = tau + slot_wrench(forward, reverse, plan[e, t * slots + j], j)
         x = integrate(m, x, tau, c, disturbance[e], sp.dt, sp.method, has_c)
         states[e, t + 1] = x

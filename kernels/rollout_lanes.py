@@ -37,7 +37,8 @@ import warp as wp
 
 from .costs import obstacle_distance, sphere_center, terminal_cost
 from .dynamics import corrected_model, current_flag, model_current, state_position, state_quat, vec13
-from .rollout import ESCAPE_STEP, RolloutInputs, sample_noise, sample_step
+from .rollout import ESCAPE_STEP, RolloutInputs, sample_noise, sample_step, thruster_step
+from .thrusters import thruster_columns
 
 LANES = 16  # samples per thread: a multiple of the vector width (8 floats in ymm, 16 in zmm)
 
@@ -55,18 +56,20 @@ def groups(samples: int, lanes: int = LANES) -> int:
     return (samples + lanes - 1) // lanes
 
 
-def rollout_lanes_kernel(method: int, diagonal: int, damping_diagonal: int, has_current: int) -> wp.Kernel:
+def rollout_lanes_kernel(method: int, diagonal: int, damping_diagonal: int, has_current: int, slots: int = 0) -> wp.Kernel:
     """The lanes rollout kernel for integrator ``method``, a model with these ``diagonal`` and
-    ``damping_diagonal`` flags and the environments whose current_flag is ``has_current`` (built on
-    first use)."""
-    key = (int(method), int(diagonal != 0), int(damping_diagonal != 0), int(has_current != 0))
+    ``damping_diagonal`` flags, the environments whose current_flag is ``has_current`` and the action
+    space of ``slots`` (0: the wrench; S: S six-vectors of thruster commands per step,
+    kernels/thrusters.py), built on first use."""
+    key = (int(method), int(diagonal != 0), int(damping_diagonal != 0), int(has_current != 0), int(slots))
     if key not in _kernels:
-        _kernels[key] = make_kernel(*key)
+        _kernels[key] = make_kernel(*key[:4], slots=key[4])
     return _kernels[key]
 
 
 def make_kernel(
-    method: int, diagonal: int, damping_diagonal: int, has_current: int, lanes: int = LANES, extra_cpu_flags: str = ""
+    method: int, diagonal: int, damping_diagonal: int, has_current: int, lanes: int = LANES, extra_cpu_flags: str = "",
+    slots: int = 0,
 ):
     """A new lanes kernel in a Warp module of its own; ``extra_cpu_flags`` are appended to Warp's CPU
     compiler flags (tests/test_lanes.py asks for LLVM's vectoriser remarks).
@@ -76,9 +79,12 @@ def make_kernel(
     handles group g = i + group_offset of the E ceil(K / lanes) groups, environment e = g // ceil(K / lanes),
     samples k = lanes (g - e ceil(K / lanes)) + l, l < lanes, k < K, if current_flag(current[e]) is
     ``has_current`` (nothing otherwise). ``model`` and the samplings must have the flags and integrator
-    the kernel was made for.
+    the kernel was made for, and ``args.slots`` must be ``slots`` (the thruster space's lanes call
+    :func:`~kernels.rollout.thruster_step` in place of sample_step).
     """
     LANES = lanes  # noqa: N806 (a constant of the kernel)
+    SLOTS = int(slots)  # noqa: N806
+    PER_STEP = max(SLOTS, 1)  # noqa: N806
     lane_states = wp.types.matrix(shape=(13, LANES), dtype=float)
     lane_actions = wp.types.matrix(shape=(6, LANES), dtype=float)
     lane_points = wp.types.matrix(shape=(3, LANES), dtype=float)
@@ -104,7 +110,7 @@ def make_kernel(
         # constants of this kernel: the branches on them fold away inside the lane loops
         model.diagonal = diagonal
         model.damping_diagonal = damping_diagonal
-        horizon = args.plan.shape[1]
+        horizon = args.plan.shape[1] // PER_STEP
         w = args.weights[e]
         sp = args.sampling[e]
         x = args.x0[e]
@@ -117,7 +123,9 @@ def make_kernel(
         positions = args.positions
         noise = args.noise
         X = lane_states()  # state component i of lane l
-        E = lane_actions()  # noise of the step
+        E = lane_actions()  # noise of the step (of slot 0 in the thruster space)
+        E1 = lane_actions()  # the thruster space's slots 1 and 2
+        E2 = lane_actions()
         C = lane_points()  # a body sphere's centre
         total = lane_floats()
         depth = lane_floats()  # the step's largest overlap of a body sphere with an obstacle
@@ -130,30 +138,83 @@ def make_kernel(
                 hit[l] = INACTIVE
             elif store_positions != 0:
                 positions[e, base + l, 0] = wp.vec3(x[0], x[1], x[2])
+        forward = thruster_columns(args.thrusters, args.health, e, True)  # thruster space only
+        reverse = thruster_columns(args.thrusters, args.health, e, False)
         for t in range(horizon):
-            u_mean = args.plan[e, t]
             g = args.reference[e, t]
-            # the step of every lane: noise, action, integration, stage cost (vectorised)
-            for l in range(LANES):
-                eps = sample_noise(s, base + l, t, horizon, sp.noise_std)
-                xl = vec13(
-                    X[0, l], X[1, l], X[2, l], X[3, l], X[4, l], X[5, l], X[6, l],
-                    X[7, l], X[8, l], X[9, l], X[10, l], X[11, l], X[12, l],
-                )  # fmt: skip
-                y, cost = sample_step(model, w, sp, xl, g, u_mean, eps, c, d, method, has_current)
-                live = hit[l] == LIVE
-                for i in range(13):
-                    X[i, l] = wp.where(live, y[i], xl[i])  # a collided lane holds its state
-                for i in range(6):
-                    E[i, l] = eps[i]
-                total[l] = wp.where(live, total[l] + cost, total[l])
+            if wp.static(SLOTS == 0):
+                u_mean = args.plan[e, t]
+                # the step of every lane: noise, action, integration, stage cost (vectorised)
+                for l in range(LANES):
+                    eps = sample_noise(s, base + l, t, horizon, sp.noise_std)
+                    xl = vec13(
+                        X[0, l], X[1, l], X[2, l], X[3, l], X[4, l], X[5, l], X[6, l],
+                        X[7, l], X[8, l], X[9, l], X[10, l], X[11, l], X[12, l],
+                    )  # fmt: skip
+                    y, cost = sample_step(model, w, sp, xl, g, u_mean, eps, c, d, method, has_current)
+                    live = hit[l] == LIVE
+                    for i in range(13):
+                        X[i, l] = wp.where(live, y[i], xl[i])  # a collided lane holds its state
+                    for i in range(6):
+                        E[i, l] = eps[i]
+                    total[l] = wp.where(live, total[l] + cost, total[l])
+            else:
+                # the thruster space: SLOTS six-vectors of thruster commands per step
+                zero = wp.spatial_vector()
+                u0 = args.plan[e, t * PER_STEP]
+                u1 = zero
+                u2 = zero
+                w0 = args.action_weight[e, 0]
+                w1 = zero
+                w2 = zero
+                std0 = args.action_std[e, 0]
+                std1 = zero
+                std2 = zero
+                if wp.static(SLOTS > 1):
+                    u1 = args.plan[e, t * PER_STEP + 1]
+                    w1 = args.action_weight[e, 1]
+                    std1 = args.action_std[e, 1]
+                if wp.static(SLOTS > 2):
+                    u2 = args.plan[e, t * PER_STEP + 2]
+                    w2 = args.action_weight[e, 2]
+                    std2 = args.action_std[e, 2]
+                for l in range(LANES):
+                    ep0 = sample_noise(s, base + l, t * PER_STEP, horizon * PER_STEP, std0)
+                    ep1 = zero
+                    ep2 = zero
+                    if wp.static(SLOTS > 1):
+                        ep1 = sample_noise(s, base + l, t * PER_STEP + 1, horizon * PER_STEP, std1)
+                    if wp.static(SLOTS > 2):
+                        ep2 = sample_noise(s, base + l, t * PER_STEP + 2, horizon * PER_STEP, std2)
+                    xl = vec13(
+                        X[0, l], X[1, l], X[2, l], X[3, l], X[4, l], X[5, l], X[6, l],
+                        X[7, l], X[8, l], X[9, l], X[10, l], X[11, l], X[12, l],
+                    )  # fmt: skip
+                    y, cost = thruster_step(model, w, sp, forward, reverse, xl, g, u0, u1, u2, ep0, ep1, ep2,
+                                            w0, w1, w2, SLOTS, c, d, method, has_current)  # fmt: skip
+                    live = hit[l] == LIVE
+                    for i in range(13):
+                        X[i, l] = wp.where(live, y[i], xl[i])  # a collided lane holds its state
+                    for i in range(6):
+                        E[i, l] = ep0[i]
+                        E1[i, l] = ep1[i]
+                        E2[i, l] = ep2[i]
+                    total[l] = wp.where(live, total[l] + cost, total[l])
             # outputs: the noise of lanes live at the step's start (zero after a collision), positions
             # (held after a collision)
             for l in range(LANES):
                 if hit[l] == LIVE:
-                    noise[e, t, base + l] = wp.spatial_vector(E[0, l], E[1, l], E[2, l], E[3, l], E[4, l], E[5, l])
+                    noise[e, t * PER_STEP, base + l] = wp.spatial_vector(E[0, l], E[1, l], E[2, l], E[3, l], E[4, l],
+                                                                         E[5, l])  # fmt: skip
+                    if wp.static(SLOTS > 1):
+                        noise[e, t * PER_STEP + 1, base + l] = wp.spatial_vector(
+                            E1[0, l], E1[1, l], E1[2, l], E1[3, l], E1[4, l], E1[5, l])  # fmt: skip
+                    if wp.static(SLOTS > 2):
+                        noise[e, t * PER_STEP + 2, base + l] = wp.spatial_vector(
+                            E2[0, l], E2[1, l], E2[2, l], E2[3, l], E2[4, l], E2[5, l])  # fmt: skip
                 elif hit[l] == COLLIDED:
-                    noise[e, t, base + l] = wp.spatial_vector()
+                    for j in range(PER_STEP):
+                        noise[e, t * PER_STEP + j, base + l] = wp.spatial_vector()
                 if store_positions != 0 and hit[l] != INACTIVE:
                     positions[e, base + l, t + 1] = wp.vec3(X[0, l], X[1, l], X[2, l])
             # collisions: collision_depth's overlap, sphere by sphere, then obstacle by obstacle

@@ -167,3 +167,111 @@ def test_robustness_thruster_midrun_fails_a_random_thruster_in_the_first_half(mo
     rows = np.loadtxt(tmp_path / "robust_thruster-midrun_pid_seed1.csv", delimiter=",", skiprows=1, usecols=range(26))
     f = rows[:, 20 + thruster]  # its thrust: pushing before the fault, decaying after it
     assert np.abs(f[rows[:, 0] < time]).max() > 50.0 and abs(f[-1]) < 0.2 * np.abs(f[rows[:, 0] < time]).max()
+
+
+# -- the thruster action space ------------------------------------------------------------------------
+
+
+def thruster_controller(health=None, **kw):
+    from warp_mppi.control import MPPIConfig, MPPIController
+    from warp_mppi.state import make_goal
+
+    ctl = MPPIController(MPPIConfig(action_space="thrusters", **kw), load("bluerov2-heavy", variant="controller"),
+                         make_goal([1.0, 0.3, -50.0]))  # fmt: skip
+    if health is not None:
+        ctl.set_thruster_health(health)
+    return ctl
+
+
+def thrust(a, thr):
+    """Thrusts (N) of normalised commands a: each thruster's own forward and reverse range."""
+    a = np.clip(a, -1.0, 1.0)
+    return np.where(a > 0.0, a * thr.max_thrust, -a * thr.min_thrust)
+
+
+@pytest.mark.parametrize("cpu_rollout", ["scalar", "lanes"])
+def test_thruster_space_rollout_costs_match_a_float64_reference(cpu_rollout):
+    import reference as ref
+    from test_controller import quat_angle
+
+    health = [1.0, 0.0, 1.0, 1.0, 0.5, 1.0, 1.0, 1.0]
+    ctl = thruster_controller(health, samples=40, horizon=6, cpu_rollout=cpu_rollout)
+    v, cfg, thr = ctl.vehicle, ctl.config, ctl.vehicle.thrusters
+    x0 = np.r_[0.0, 0.0, -50.0, 0.0, 0.0, 0.0, 1.0, 0.1, 0.0, 0.0, 0.0, 0.0, 0.05]
+    ctl.command(x0)  # the plan becomes non-zero: the control cost is exercised
+    a = np.where(ctl.plan > 0, ctl.plan / thr.max_thrust, -ctl.plan / thr.min_thrust)  # back to normalised
+    ctl.command(x0)
+    noise, got = ctl.noise, ctl.costs
+    assert noise.shape == (40, 6, 8) and ctl.noise_std.shape == (8,)
+    q, qt, std = ctl.state_weights, ctl.terminal_weights, ctl.noise_std
+    d = ctl.disturbance
+    want = []
+    for k in range(16):
+        x, total = x0.copy(), 0.0
+        for t in range(cfg.horizon):
+            tau = thr.allocation_matrix @ (np.array(health) * thrust(a[t] + noise[k, t], thr))
+            # the disturbance estimate the rollouts add (world force, body moment)
+            x = ref.step(v, x, tau, cfg.dt, cfg.integrator, disturbance=d)
+            g = ctl.goal
+            e = np.concatenate([x[:3] - g[:3], [quat_angle(x[3:7], g[3:7])], x[7:] - g[7:]])
+            total += e @ (q * e) + cfg.temperature * a[t] @ (noise[k, t] / std**2)
+        total += e @ (qt * e)
+        want.append(total)
+    np.testing.assert_allclose(got[:16], want, rtol=2e-3)
+    assert np.allclose(noise[:, :, 1].std(), 0.1, rtol=0.1)  # every thruster explores, failed or not
+
+
+def test_thruster_command_is_within_each_thrusters_limits_and_gives_the_wrench():
+    ctl = thruster_controller([1.0] * 7 + [0.0], samples=200, horizon=8)
+    thr = ctl.vehicle.thrusters
+    x0 = np.r_[0.0, 0.0, -50.0, 0.0, 0.0, 0.0, 1.0, np.zeros(6)]
+    for _ in range(3):
+        u = ctl.command(x0)
+        f = ctl.thruster_command
+        assert f.shape == (8,) and np.all(f <= thr.max_thrust) and np.all(f >= thr.min_thrust) and np.any(f != 0.0)
+        want = np.clip(thr.allocation_matrix @ (ctl.thruster_health * f), -ctl.action_limits, ctl.action_limits)
+        np.testing.assert_allclose(u, want, rtol=1e-4, atol=1e-4)
+    assert np.array_equal(ctl.thruster_health, [1.0] * 7 + [0.0])
+    assert ctl.plan.shape == (8, 8) and ctl.action_space == "thrusters"
+    with pytest.raises(ValueError, match=r"health must lie in \[0, 1\].*thruster 3 is 2"):
+        ctl.set_thruster_health([1, 1, 1, 2, 1, 1, 1, 1])
+    with pytest.raises(ValueError, match="health"):
+        ctl.set_thruster_health([1.0] * 6)
+
+
+def test_thruster_space_config_errors_name_the_parameter():
+    from warp_mppi.control import MPPIConfig, MPPIController
+    from warp_mppi.state import make_goal
+
+    with pytest.raises(ValueError, match="action_space"):
+        MPPIConfig(action_space="forces")
+    with pytest.raises(ValueError, match=r"noise_std must have one value or one per thruster \(8 for bluerov2-heavy\)"):
+        MPPIController(MPPIConfig(action_space="thrusters", noise_std=[0.1] * 6), load("bluerov2-heavy", variant="controller"),
+                       make_goal([1.0, 0.0, -50.0]))  # fmt: skip
+    ctl = thruster_controller(noise_std=[0.1] * 4 + [0.2] * 4, samples=16, horizon=4)
+    assert np.array_equal(ctl.noise_std, [0.1] * 4 + [0.2] * 4)
+    wrench = MPPIController(MPPIConfig(samples=16, horizon=4), load("bluerov2-heavy", variant="controller"),
+                            make_goal([1.0, 0.0, -50.0]))  # fmt: skip
+    assert wrench.thruster_command is None and wrench.action_space == "wrench"
+
+
+def test_step_thrusters_applies_each_thrust_clipped_with_health():
+    import dataclasses
+
+    import reference as ref
+
+    v = load("bluerov2-heavy")
+    v = dataclasses.replace(v, thrusters=dataclasses.replace(v.thrusters, time_constant=np.zeros(8)))  # no lag
+    sim = Simulator(v, physics_dt=0.01)
+    x0 = np.r_[0.0, 0.0, -50.0, 0.0, 0.0, 0.0, 1.0, 0.2, 0.0, 0.0, 0.0, 0.0, 0.0]
+    sim.reset(x0)
+    health = np.array([1.0, 1.0, 0.0, 1.0, 1.0, 0.5, 1.0, 1.0])
+    sim.set_thruster_health(health)
+    f = np.array([10.0, -45.0, 20.0, 5.0, -3.0, 40.0, 0.0, 1.0])  # two beyond the +-30 N limits
+    x = sim.step_thrusters(f, 0.01)[0]
+    applied = health * np.clip(f, -30.0, 30.0)
+    want = ref.step(v, x0, v.thrusters.allocation_matrix @ applied, 0.01, "rk4")
+    np.testing.assert_allclose(x, want, atol=2e-6)
+    np.testing.assert_allclose(sim.thrusts[0], applied, atol=1e-6)
+    with pytest.raises(ValueError, match="thrust_commands"):
+        sim.step_thrusters(np.ones(6), 0.01)

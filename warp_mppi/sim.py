@@ -86,11 +86,13 @@ class Simulator:
         self._states = wp.zeros(n, dtype=dynamics.vec13, device=dev)
         self._thrusts = wp.zeros((n, max(count, 1)), dtype=float, device=dev)
         self._commands = wp.zeros(n, dtype=wp.spatial_vector, device=dev)
+        self._thrust_commands = wp.zeros((n, max(count, 1)), dtype=float, device=dev)  # step_thrusters()
         # Host side of the commands, states and thrusts, written and read without allocating: the
         # device arrays themselves on the CPU, pinned copies on CUDA.
         host = (lambda a: a) if not dev.is_cuda else (lambda a: wp.empty_like(a, device="cpu", pinned=True))
-        self._host_commands, self._host_states, self._host_thrusts = (host(a) for a in (self._commands, self._states,
-                                                                                         self._thrusts))  # fmt: skip
+        self._host_commands, self._host_states, self._host_thrusts, self._host_thrust_commands = (
+            host(a) for a in (self._commands, self._states, self._thrusts, self._thrust_commands))  # fmt: skip
+        self._host_thrust_commands_np = self._host_thrust_commands.numpy()
         self._host_commands_np = self._host_commands.numpy().reshape(n, 6)
         self._host_states_np = self._host_states.numpy().reshape(n, 13)
         self._host_thrusts_np = self._host_thrusts.numpy()
@@ -150,23 +152,44 @@ class Simulator:
         range (the plant keeps the state it reached, for inspection); with ``check=False`` the caller
         checks each environment (:meth:`state_problems`), and the others go on unaffected (every
         environment is integrated on its own)."""
-        duration = checks.positive("duration", duration)
         u = checks.wrenches(wrench_commands, self.n_envs, name="wrench_commands")
+        self._host_commands_np[:] = u
+        if self.device.is_cuda:
+            wp.copy(self._commands, self._host_commands)
+        return self._advance(duration, check, direct=False)
+
+    def step_thrusters(self, thrust_commands, duration: float, *, check: bool = True) -> np.ndarray:
+        """Hold per-thruster commands (N, n_thrusters) or (n_thrusters,) (N; each clipped to its
+        thruster's [min_thrust, max_thrust]) for ``duration`` s, applied to the thrusters directly (no
+        allocation; health and lag as in :meth:`step`); returns the states. Errors as :meth:`step`."""
+        if not self._act.enabled or self.thruster_count == 0:
+            raise ValueError("step_thrusters needs a simulator with thrusters (thrusters=True, a vehicle that has some)")
+        f = checks.finite_array("thrust_commands", thrust_commands, self.thruster_count)
+        if f.shape[0] == 1:
+            f = np.repeat(f, self.n_envs, axis=0)
+        if f.shape[0] != self.n_envs:
+            raise ValueError(f"thrust_commands must have n_envs={self.n_envs} rows, got {f.shape[0]}")
+        if np.any(np.abs(f) > checks.MAX_WRENCH):
+            raise ValueError(f"thrust_commands must lie within +-{checks.MAX_WRENCH:g} N")
+        self._host_thrust_commands_np[:, : self.thruster_count] = f
+        if self.device.is_cuda:
+            wp.copy(self._thrust_commands, self._host_thrust_commands)
+        return self._advance(duration, check, direct=True)
+
+    def _advance(self, duration, check: bool, *, direct: bool) -> np.ndarray:
+        duration = checks.positive("duration", duration)
         if duration / self.physics_dt > MAX_SUBSTEPS:
             raise ValueError(f"duration ({duration:g} s) must be at most {MAX_SUBSTEPS} physics steps of "
                              f"{self.physics_dt:g} s")
         substeps = max(1, int(round(duration / self.physics_dt)))
         if abs(substeps * self.physics_dt - duration) > 1e-9 * max(1.0, duration):
             raise ValueError(f"duration ({duration} s) must be a multiple of physics_dt ({self.physics_dt} s)")
-        self._host_commands_np[:] = u
-        if self.device.is_cuda:
-            wp.copy(self._commands, self._host_commands)
         wp.launch(
             plant.plant_step_kernel,
             dim=self.n_envs,
             inputs=[self._model, self._act, self._commands, self._health, self._currents, self._external,
                     self.physics_dt, substeps, self._method],
-            outputs=[self._states, self._thrusts],
+            outputs=[self._states, self._thrusts, self._thrust_commands, int(direct)],
             device=self.device,
         )  # fmt: skip
         self._fetch()

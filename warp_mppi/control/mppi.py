@@ -45,7 +45,7 @@ import warp as wp
 from .. import checks
 from ..devices import resolve_device
 from ..kernels import costs as kcosts
-from ..kernels import dynamics, estimate, reduce, rollout, rollout_lanes
+from ..kernels import dynamics, estimate, reduce, rollout, rollout_lanes, thrusters
 from ..kernels import reference as kref
 from ..model import integrator_id, pack_vehicle
 from ..obstacles import check_obstacles, clearance
@@ -61,6 +61,7 @@ TAILS = ("zeros", "hold", "hover")
 COLLISION_BODIES = ("point", "vehicle")
 PRESETS = ("default", "paper")
 CPU_ROLLOUTS = ("lanes", "scalar")
+ACTION_SPACES = ("wrench", "thrusters")
 PAPER_NOISE_STD = (0.25, 0.25, 1.25, 0.25, 0.25, 0.25)
 DEFAULT_NOISE_STD = 0.25  # for vehicles whose file recommends none
 COLLISION_MARGIN_FRACTION = 0.12  # default collision_margin: this fraction of the hull length (RexROV2 0.31 m)
@@ -96,9 +97,11 @@ class MPPIConfig:
         dt: prediction step (s, > 0); the command period.
         temperature: lambda (> 0). With ``normalize_costs`` it acts on costs scaled to [0, 1]. The
             default 0.02 (the paper 0.06) keeps the forward task's overshoot under 0.02 m.
-        noise_std: std of the action noise per axis in normalised action units (fraction of the
-            action limits), scalar or 6 values, > 0; None = what the vehicle file recommends
-            (``mppi.noise_std``), else 0.25.
+        noise_std: std of the action noise in normalised action units, > 0: with ``action_space``
+            "wrench" per axis (fraction of the action limits), scalar or 6 values; with "thrusters"
+            per thruster (fraction of each thruster's range: its max_thrust for forward commands, its
+            |min_thrust| for reverse ones), scalar or one value per thruster of the vehicle. None = what
+            the vehicle file recommends (``mppi.noise_std``; in the thruster space its mean), else 0.25.
         state_weights: diagonal Q (10) of e = [p - p_g (3); theta (1); nu - nu_g (6)], >= 0; None (the
             default) = the paper's Q scaled for the controller's vehicle when it is built
             (:func:`vehicle_state_weights`: the position and linear-velocity weights divided by
@@ -154,6 +157,12 @@ class MPPIConfig:
             lanes (kernels/rollout_lanes.py, several times faster), "scalar" one sample per thread
             with the CUDA kernel. The results are the same, bit for bit. CUDA always runs the scalar
             kernel.
+        action_space: what the rollouts sample: "wrench" (the body wrench within the box
+            ``action_limits``, allocated to the thrusters by the vehicle) or "thrusters" (one command
+            per thruster of the vehicle, mapped through its allocation matrix with each thruster's own
+            forward and reverse limits and its health, :meth:`MPPIController.set_thruster_health`,
+            inside the rollout; kernels/thrusters.py). ``command()`` returns the body wrench either way;
+            in the thruster space also :attr:`MPPIController.thruster_command`, the thrusts planned.
     """
 
     samples: int = 2000
@@ -185,6 +194,7 @@ class MPPIConfig:
     cuda_graph: bool = True
     threads: int | None = None
     cpu_rollout: str = "lanes"
+    action_space: str = "wrench"
 
     def __post_init__(self):
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
@@ -197,8 +207,15 @@ class MPPIConfig:
             set_("threads", checks.integer("threads", self.threads, 1, 256))
         set_("dt", checks.number("dt (s)", self.dt, low=0.0, high=10.0, strict=True))
         set_("temperature", checks.number("temperature", self.temperature, low=MIN_TEMPERATURE, high=MAX_TEMPERATURE))
+        checks.choice("action_space", self.action_space, ACTION_SPACES)
         if self.noise_std is not None:
-            set_("noise_std", tuple(checks.vector("noise_std", self.noise_std, 6, low=0.0, strict=True)))
+            if self.action_space == "wrench":
+                set_("noise_std", tuple(checks.vector("noise_std", self.noise_std, 6, low=0.0, strict=True)))
+            else:  # one per thruster: the count is checked against the vehicle by the controller
+                count = 1 if np.ndim(self.noise_std) == 0 else len(self.noise_std)
+                if not 1 <= count <= 6 * thrusters.MAX_SLOTS:
+                    raise ValueError(f"noise_std must be one number or one per thruster (at most 18), got {count}")
+                set_("noise_std", tuple(checks.vector("noise_std", self.noise_std, count, low=0.0, strict=True)))
         if self.state_weights is not None:
             set_("state_weights", tuple(checks.vector("state_weights", self.state_weights, 10, low=0.0)))
             if self.terminal_weights is None:
@@ -241,8 +258,9 @@ class MPPIConfig:
         # what the controller will allocate: costs, weights and hits, noise (T x 24 B) and stored rollouts per
         # sample, and the (T+1)^2 filter matrix (float64, then float32), against the device's free memory
         K, T, kept = self.samples, self.horizon, self.store_rollouts
+        slots = thrusters.MAX_SLOTS if self.action_space == "thrusters" else 1  # an upper bound
         checks.memory(f"MPPIConfig(samples={K}, horizon={T}{', store_rollouts=True' if kept else ''})",
-                      K * (12 + 24 * T + (12 * (T + 1) if kept else 0)) + 12 * (T + 1) ** 2, self.device)  # fmt: skip
+                      K * (12 + 24 * T * slots + (12 * (T + 1) if kept else 0)) + 12 * (T + 1) ** 2, self.device)  # fmt: skip
 
     def replace(self, **changes) -> MPPIConfig:
         """A copy with some fields changed (validated again)."""
@@ -387,11 +405,22 @@ def default_terminal_weights(config: MPPIConfig, vehicle: Vehicle) -> tuple:
 
 
 def default_noise_std(config: MPPIConfig, vehicle: Vehicle) -> np.ndarray:
-    """(6,) the action noise std a controller of ``config`` uses with ``vehicle``: the config's, else
-    the vehicle file's recommendation, else :data:`DEFAULT_NOISE_STD`."""
-    std = (config.noise_std if config.noise_std is not None
-           else vehicle.noise_std if vehicle.noise_std is not None else DEFAULT_NOISE_STD)  # fmt: skip
-    return np.broadcast_to(np.array(std, dtype=float), (6,)).copy()
+    """The action noise std a controller of ``config`` uses with ``vehicle``: (6,) in the wrench space,
+    (n,) per thruster in the thruster space; the config's, else the vehicle file's recommendation (in
+    the thruster space its mean), else :data:`DEFAULT_NOISE_STD`."""
+    if config.action_space == "wrench":
+        std = (config.noise_std if config.noise_std is not None
+               else vehicle.noise_std if vehicle.noise_std is not None else DEFAULT_NOISE_STD)  # fmt: skip
+        return np.broadcast_to(np.array(std, dtype=float), (6,)).copy()
+    n = vehicle.thrusters.count if vehicle.thrusters is not None else 0
+    if config.noise_std is not None:
+        if len(config.noise_std) not in (1, n):
+            raise ValueError(f"noise_std must have one value or one per thruster ({n} for {vehicle.name}), "
+                             f"got {len(config.noise_std)}")  # fmt: skip
+        std = config.noise_std
+    else:
+        std = float(np.mean(vehicle.noise_std)) if vehicle.noise_std is not None else DEFAULT_NOISE_STD
+    return np.broadcast_to(np.array(std, dtype=float), (n,)).copy()
 
 
 def bytes_per_env(config: MPPIConfig) -> int:
@@ -401,7 +430,8 @@ def bytes_per_env(config: MPPIConfig) -> int:
     if not isinstance(config, MPPIConfig):
         raise TypeError(f"config must be an MPPIConfig, got {type(config).__name__}")
     K, T = config.samples, config.horizon
-    per_sample = T * 24 + 12 + (12 * (T + 1) if config.store_rollouts else 0)
+    slots = thrusters.MAX_SLOTS if config.action_space == "thrusters" else 1  # an upper bound
+    per_sample = T * 24 * slots + 12 + (12 * (T + 1) if config.store_rollouts else 0)
     rows = 24 * (3 * T + 2) + 52 * (T + 4) + 4 * reduce.OUT_SIZE * 2 + _STRUCT_BYTES
     reference = 52 * T + 20 * config.max_reference_points + 24  # the per-step reference and the polyline
     return K * per_sample + rows + reference + _OBSTACLE_BYTES * config.max_obstacles
@@ -508,6 +538,14 @@ class _MPPIBase:
             raise ValueError(f"horizon must be <= 1023 on CUDA (one block smooths the plan), got {T}")
         limits = np.array(cfg.action_limits if cfg.action_limits is not None else vehicle.action_limits, dtype=float)
         self.action_limits = limits
+        thr = vehicle.thrusters
+        self.thruster_count = n_thr = thr.count if thr is not None else 0
+        if cfg.action_space == "thrusters" and n_thr == 0:
+            raise ValueError(f"action_space='thrusters' needs a vehicle with thrusters; {vehicle.name} has none")
+        # thruster space: S six-vectors per plan step (kernels/thrusters.py); 0 in the wrench space
+        self._slots = -(-n_thr // 6) if cfg.action_space == "thrusters" else 0
+        self._per_step = S = max(self._slots, 1)
+        self._action_width = A = n_thr if self._slots else 6
         # per-environment parameters: the config's unless given
         self._seeds = (np.full(E, cfg.seed, dtype=np.int64) if seeds is None
                        else _env_rows("seeds", seeds, E, None, low=0.0, high=2**31 - 1))  # fmt: skip
@@ -519,7 +557,7 @@ class _MPPIBase:
                              else _env_rows("temperature", temperature, E, None, low=MIN_TEMPERATURE,
                                             high=MAX_TEMPERATURE))  # MPPIConfig's range  # fmt: skip
         self._noise_std = (np.tile(default_noise_std(cfg, vehicle), (E, 1)) if noise_std is None
-                           else _env_rows("noise_std", noise_std, E, 6, low=0.0, strict=True,
+                           else _env_rows("noise_std", noise_std, E, A, low=0.0, strict=True,
                                           high=float(np.finfo(np.float32).max)))  # fmt: skip
         self._state_weights = (np.tile(np.array(default_state_weights(cfg, vehicle)), (E, 1)) if state_weights is None
                                else _env_rows("state_weights", state_weights, E, 10, low=0.0))  # fmt: skip
@@ -550,10 +588,11 @@ class _MPPIBase:
             w.terminal_position, w.terminal_angle = wp.vec3(*qt[:3]), qt[3]
             w.terminal_twist = wp.spatial_vector(*qt[4:])
             weights.append(w)
-            std = self._noise_std[e]
+            std = self._noise_std[e] if not self._slots else np.ones(6)  # thruster space: action_std below
             sp = rollout.Sampling()
             sp.noise_std = wp.spatial_vector(*std)
-            sp.control_weight = wp.spatial_vector(*(self._temperature[e] / std**2 if cfg.control_cost else np.zeros(6)))
+            sp.control_weight = wp.spatial_vector(*(self._temperature[e] / std**2 if cfg.control_cost and not self._slots
+                                                    else np.zeros(6)))  # fmt: skip
             sp.action_scale = wp.spatial_vector(*limits)
             sp.dt = cfg.dt
             sp.method = method
@@ -591,8 +630,24 @@ class _MPPIBase:
             for name, rows in self._track_rows.items():
                 setattr(tr, name, rows.array)
             tr.dt = cfg.dt
-            self._plan = wp.zeros((E, T), dtype=wp.spatial_vector)
-            self._smoothed = None if dev.is_cuda else wp.zeros((E, T + 1), dtype=wp.spatial_vector)  # CPU smoothing
+            self._plan = wp.zeros((E, T * S), dtype=wp.spatial_vector)  # step t's slot j at t S + j
+            # CPU smoothing (CUDA too in the thruster space, whose smoothing is not the one-block kernel's)
+            self._smoothed = (None if dev.is_cuda and not self._slots
+                              else wp.zeros((E, (T + 1) * S), dtype=wp.spatial_vector))  # fmt: skip
+            self._space = self._thruster_space(thr)
+            std_slots, weight_slots = np.zeros((E, S * 6)), np.zeros((E, S * 6))
+            if self._slots:
+                std_slots[:, :A] = self._noise_std
+                if cfg.control_cost:
+                    weight_slots[:, :A] = self._temperature[:, None] / self._noise_std**2
+            self._action_std = wp.array(std_slots.reshape(E, S, 6).astype(np.float32), dtype=wp.spatial_vector)
+            self._action_weight = wp.array(weight_slots.reshape(E, S, 6).astype(np.float32), dtype=wp.spatial_vector)
+            self._health = wp.ones((E, max(n_thr, 1)), dtype=float)  # per thruster, 1 = healthy
+            # its host side, written without allocating: the array itself on the CPU, a pinned copy on CUDA
+            self._health_host = (wp.ones((E, max(n_thr, 1)), dtype=float, device="cpu", pinned=True) if dev.is_cuda
+                                 else self._health)  # fmt: skip
+            self._health_view = self._health_host.numpy()
+            self._hold_thrusts = wp.zeros((E, S), dtype=wp.spatial_vector)
             self._seed = wp.zeros(E, dtype=int)
             self._current = _Rows(E, wp.vec3, 3, dev)
             self._disturbance = _Rows(E, wp.spatial_vector, 6, dev)
@@ -612,7 +667,7 @@ class _MPPIBase:
             self._sample_weights = wp.zeros((E, K), dtype=float)
             self._collided = wp.zeros((E, K), dtype=int)
             self._escape = wp.zeros((E, K), dtype=float)
-            self._noise = wp.zeros((E, T, K), dtype=wp.spatial_vector)
+            self._noise = wp.zeros((E, T * S, K), dtype=wp.spatial_vector)
             shape = (E, K, T + 1) if cfg.store_rollouts else (1, 1, 1)
             self._positions = wp.zeros(shape, dtype=wp.vec3)
             self._out = wp.zeros((E, reduce.OUT_SIZE), dtype=float) if dev.is_cuda else self._host_out
@@ -630,7 +685,7 @@ class _MPPIBase:
         self._lanes = not dev.is_cuda and cfg.cpu_rollout == "lanes"
         self._lanes_key = (method, self._model.diagonal, self._model.damping_diagonal)
         if self._lanes:  # one per current_flag
-            self._lanes_kernels = [rollout_lanes.rollout_lanes_kernel(*self._lanes_key, f) for f in (0, 1)]
+            self._lanes_kernels = [rollout_lanes.rollout_lanes_kernel(*self._lanes_key, f, self._slots) for f in (0, 1)]
         units = E * rollout_lanes.groups(K) if self._lanes else E * K
         threads = cfg.threads if cfg.threads is not None else max(1, min(os.cpu_count() or 1, E * K // 500, 8))
         bounds = np.linspace(0, units, (1 if dev.is_cuda else min(threads, units)) + 1).astype(int)
@@ -659,6 +714,8 @@ class _MPPIBase:
         args.body, args.store_positions = self._body, int(cfg.store_rollouts)
         args.costs, args.noise, args.collided = self._costs, self._noise, self._collided
         args.escape, args.positions = self._escape, self._positions
+        args.slots, args.thrusters, args.health = self._slots, self._space, self._health
+        args.action_std, args.action_weight = self._action_std, self._action_weight
         self._recorded = None  # the CPU launches, recorded by the first command
         # Load (compile) every kernel once with a complete command, then start from a clean state;
         # on CUDA the same launches are then captured as one graph that command() replays.
@@ -669,6 +726,40 @@ class _MPPIBase:
             with wp.ScopedCapture(device=dev) as capture:
                 self._launch_all()
             self._graph = capture.graph
+
+    def _thruster_space(self, thr) -> thrusters.ThrusterSpace:
+        """The prediction model's thrusters for the kernels (an empty one for a vehicle without)."""
+        space = thrusters.ThrusterSpace()
+        space.count = thr.count if thr is not None and self._slots else 0
+        space.allocation = wp.array((thr.allocation_matrix if space.count else np.zeros((6, 1))).astype(np.float32),
+                                    dtype=float)  # fmt: skip
+        space.allocation_pinv = wp.array((thr.allocation_pinv if space.count else np.zeros((1, 6))).astype(np.float32),
+                                         dtype=float)  # fmt: skip
+        space.max_thrust = wp.array((thr.max_thrust if space.count else np.ones(1)).astype(np.float32), dtype=float)
+        space.min_thrust = wp.array((thr.min_thrust if space.count else -np.ones(1)).astype(np.float32), dtype=float)
+        return space
+
+    def _write_health(self, rows: Sequence[int], health) -> None:
+        """Thruster health (len(rows), n) in [0, 1] of ``rows`` into the device array the rollouts read."""
+        if self.thruster_count == 0:
+            raise ValueError(f"thruster health needs a vehicle with thrusters; {self.vehicle.name} has none")
+        h = checks.finite_array("health", health, self.thruster_count)
+        if h.shape[0] != len(rows):
+            raise ValueError(f"health must have {len(rows)} row(s) of {self.thruster_count} values, got {np.shape(health)}")
+        if np.any((h < 0.0) | (h > 1.0)):
+            bad = np.argwhere((h < 0.0) | (h > 1.0))[0]
+            raise ValueError(f"health must lie in [0, 1] (1 healthy, 0 failed); thruster {int(bad[1])} is {h[tuple(bad)]:g}")
+        self._health_view[rows, : self.thruster_count] = h
+        if self.device.is_cuda:
+            with _LOCK:  # never during a graph capture
+                wp.copy(self._health, self._health_host)
+
+    def _thrust_plan(self) -> np.ndarray:
+        """(E, T, n) thrusts (N) of the plan (thruster space)."""
+        E, T, n = self.n_envs, self.config.horizon, self.thruster_count
+        a = np.clip(self._plan.numpy().astype(np.float64).reshape(E, T, -1)[:, :, :n], -1.0, 1.0)
+        thr = self.vehicle.thrusters
+        return np.where(a > 0.0, a * thr.max_thrust, -a * thr.min_thrust)
 
     # -- per-environment inputs ------------------------------------------------------------------
 
@@ -801,15 +892,22 @@ class _MPPIBase:
                       inputs=[self._sample_weights, self._noise, self._out, block], outputs=[self._plan],
                       device=dev, record_cmd=record, **blocks),
         ]  # fmt: skip
-        if dev.is_cuda:  # one block per environment: the command, the shift and the next seed in one launch
+        S = self._per_step
+        if self._slots:  # the holding wrench as thruster commands, for the tail "hover"
+            out.append(wp.launch(thrusters.thruster_hold_kernel, dim=E,
+                                 inputs=[self._space, self._hold, self._action_scale, self._slots],
+                                 outputs=[self._hold_thrusts], device=dev, record_cmd=record))  # fmt: skip
+        if dev.is_cuda and not self._slots:  # one block per environment: the command, the shift and the next seed
             out.append(wp.launch(reduce.smooth_commit_block_kernel, dim=E * (T + 1), block_dim=T + 1,
                                  inputs=[self._filters, self._filter_index, self._tail, self._hold, self._action_scale],
                                  outputs=[self._plan, self._out, self._seed], device=dev, record_cmd=record))  # fmt: skip
         else:
-            out.append(wp.launch(reduce.smooth_shift_kernel, dim=E * (T + 1),
-                                 inputs=[self._plan, self._filters, self._filter_index, self._tail, self._hold],
+            out.append(wp.launch(reduce.smooth_shift_kernel, dim=E * (T + 1) * S,
+                                 inputs=[self._plan, self._filters, self._filter_index, self._tail, self._hold,
+                                         self._slots, self._hold_thrusts],
                                  outputs=[self._smoothed], device=dev, record_cmd=record))  # fmt: skip
-            out.append(wp.launch(reduce.commit_kernel, dim=E * T, inputs=[self._smoothed, self._action_scale],
+            out.append(wp.launch(reduce.commit_kernel, dim=E * T * S,
+                                 inputs=[self._smoothed, self._action_scale, self._slots, self._space, self._health],
                                  outputs=[self._plan, self._out, self._seed], device=dev, record_cmd=record))  # fmt: skip
         return out
 
@@ -890,14 +988,15 @@ class _MPPIBase:
     @_locked  # CUDA: never during another controller's graph capture
     def _predict_rows(self, envs: Sequence[int], states: np.ndarray, first: int, count: int) -> np.ndarray:
         self._predict_x0.write(envs, states)
-        wp.launch(
-            rollout.plan_rollout_kernel,
-            dim=count,
-            inputs=[self._model, self._sampling, self._predict_x0.array, self._plan, self._current.array,
-                    self._disturbance.array, self._correction, first],
-            outputs=[self._predicted],
-            device=self.device,
-        )  # fmt: skip
+        common = [self._model, self._sampling, self._predict_x0.array, self._plan, self._current.array,
+                  self._disturbance.array, self._correction]  # fmt: skip
+        if self._slots:
+            wp.launch(rollout.plan_rollout_thrusters_kernel, dim=count,
+                      inputs=[*common, self._space, self._health, self._slots, first], outputs=[self._predicted],
+                      device=self.device)  # fmt: skip
+        else:
+            wp.launch(rollout.plan_rollout_kernel, dim=count, inputs=[*common, first], outputs=[self._predicted],
+                      device=self.device)  # fmt: skip
         return self._predicted.numpy()[first : first + count].astype(np.float64)
 
     def _model_corrections(self) -> np.ndarray:
@@ -1051,9 +1150,40 @@ class _EnvAccess:
 
     @property
     def plan(self) -> np.ndarray:
-        """(T, 6) planned wrenches (N, N m) for the next T steps, after the shift."""
+        """(T, 6) planned wrenches (N, N m) for the next T steps, after the shift; in the thruster
+        space (T, n) planned thrusts (N)."""
         eng = self._engine
+        if eng._slots:
+            return eng._thrust_plan()[self._index]
         return eng._plan.numpy()[self._index].astype(np.float64) * eng.action_limits
+
+    @property
+    def action_space(self) -> str:
+        """``config.action_space``: "wrench" or "thrusters"."""
+        return self._engine.config.action_space
+
+    @property
+    def thruster_command(self) -> np.ndarray | None:
+        """(n,) the thrusts (N) of the last command in the thruster space, each within its thruster's
+        [min_thrust, max_thrust] (what the vehicle's thrusters are to be sent); None in the wrench space."""
+        eng = self._engine
+        if not eng._slots:
+            return None
+        f = eng._last_out[self._index, reduce.OUT_THRUST : reduce.OUT_THRUST + eng.thruster_count].astype(np.float64)
+        thr = eng.vehicle.thrusters
+        return np.clip(np.where(np.isfinite(f), f, 0.0), thr.min_thrust, thr.max_thrust)
+
+    def set_thruster_health(self, health) -> None:
+        """The health (n,) of each thruster in [0, 1] (1 healthy, 0 failed) that the rollouts assume
+        from the next command: thruster i delivers health_i times its thrust. A device array: no new
+        allocation or graph."""
+        self._engine._write_health([self._index], np.atleast_2d(health))
+
+    @property
+    def thruster_health(self) -> np.ndarray:
+        """(n,) the thruster health the rollouts assume."""
+        eng = self._engine
+        return eng._health.numpy()[self._index, : eng.thruster_count].astype(np.float64)
 
     def predict(self, state) -> np.ndarray:
         """(T+1, 13) states of the current plan integrated by the prediction model from ``state`` (13,)."""
@@ -1079,8 +1209,10 @@ class _EnvAccess:
 
     @property
     def noise(self) -> np.ndarray:
-        """(K, T, 6) normalised action noise of the last command."""
-        return self._engine._noise.numpy()[self._index].astype(np.float64).transpose(1, 0, 2)
+        """(K, T, 6) normalised action noise of the last command; (K, T, n) in the thruster space."""
+        eng = self._engine
+        a = eng._noise.numpy()[self._index].astype(np.float64).transpose(1, 0, 2)  # (K, T P, 6)
+        return a.reshape(a.shape[0], eng.config.horizon, -1)[:, :, : eng._action_width]
 
     @property
     def rollout_positions(self) -> np.ndarray:
@@ -1473,8 +1605,32 @@ class MPPIBatch(_MPPIBase):
 
     @property
     def plan(self) -> np.ndarray:
-        """(E, T, 6) planned wrenches (N, N m) for the next T steps, after the shift."""
+        """(E, T, 6) planned wrenches (N, N m) for the next T steps, after the shift; in the thruster
+        space (E, T, n) planned thrusts (N)."""
+        if self._slots:
+            return self._thrust_plan()
         return self._plan.numpy().astype(np.float64) * self.action_limits
+
+    @property
+    def thruster_command(self) -> np.ndarray | None:
+        """(E, n) thrusts (N) of the last command in the thruster space (see
+        :attr:`MPPIController.thruster_command`); None in the wrench space."""
+        if not self._slots:
+            return None
+        f = self._last_out[:, reduce.OUT_THRUST : reduce.OUT_THRUST + self.thruster_count].astype(np.float64)
+        thr = self.vehicle.thrusters
+        return np.clip(np.where(np.isfinite(f), f, 0.0), thr.min_thrust, thr.max_thrust)
+
+    def set_thruster_health(self, health, envs=None) -> None:
+        """Thruster health (n, n_thrusters) in [0, 1] of environments ``envs`` (None: all), from the
+        next command (see :meth:`MPPIController.set_thruster_health`)."""
+        rows = self._envs(envs)
+        self._write_health(rows, np.atleast_2d(health) if np.ndim(health) == 1 and len(rows) == 1 else health)
+
+    @property
+    def thruster_health(self) -> np.ndarray:
+        """(E, n) the thruster health the rollouts assume."""
+        return self._health.numpy()[:, : self.thruster_count].astype(np.float64)
 
     def predict(self, states) -> np.ndarray:
         """(E, T+1, 13) states of each environment's plan integrated by the prediction model from
@@ -1500,8 +1656,9 @@ class MPPIBatch(_MPPIBase):
 
     @property
     def noise(self) -> np.ndarray:
-        """(E, K, T, 6) normalised action noise of the last command."""
-        return self._noise.numpy().astype(np.float64).transpose(0, 2, 1, 3)
+        """(E, K, T, 6) normalised action noise of the last command; (E, K, T, n) in the thruster space."""
+        a = self._noise.numpy().astype(np.float64).transpose(0, 2, 1, 3)
+        return a.reshape(*a.shape[:2], self.config.horizon, -1)[..., : self._action_width]
 
     def rollout_positions_of(self, samples, env: int) -> np.ndarray:
         """(n, T+1, 3) sampled positions of ``samples`` (indices or a slice) of environment ``env``

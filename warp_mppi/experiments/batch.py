@@ -334,8 +334,20 @@ class _BatchRun:
                         fail(i, k, f"{self.names[i]} command at step {k} raised {type(exc).__name__}: {exc}")
                     compute[i, k] = (time.perf_counter() - t0) * 1e3
             u[~alive] = 0.0
+            f_cmd = None  # a thruster-space MPPI: its thrusts go to the thrusters as they are
+            if self.batch is not None and self.batch.thruster_command is not None:
+                f_cmd = np.zeros((E, self.batch.thruster_count))
+                f_cmd[mppi] = self.batch.thruster_command
+                f_cmd[~alive] = 0.0
             for g, (rows, _, sim) in enumerate(self.groups):
-                x[rows] = sim.step(u[rows], period, check=False)  # each environment is checked below
+                direct = f_cmd is not None and any(i in self.slot for i in rows)
+                if direct:
+                    pid_rows = [r for r, i in enumerate(rows) if i in self.pids]
+                    if pid_rows:  # a PID beside them: its wrench allocated as the plant does
+                        f_cmd[[rows[r] for r in pid_rows]] = sim.vehicle.thrusters.allocate(u[[rows[r] for r in pid_rows]])
+                    x[rows] = sim.step_thrusters(f_cmd[rows], period, check=False)
+                else:
+                    x[rows] = sim.step(u[rows], period, check=False)  # each environment is checked below
                 thrusts[g][:, k] = sim.thrusts
                 live = [r for r, i in enumerate(rows) if alive[i]]
                 for r, why in sim.state_problems(live).items():

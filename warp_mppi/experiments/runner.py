@@ -143,7 +143,11 @@ def run(
         t0 = time.perf_counter()
         u = controller.command(measured)
         compute[k] = (time.perf_counter() - t0) * 1e3
-        x = sim.step(u, scenario.control_period)[0]
+        f_cmd = thruster_command_of(controller, sim.thruster_count)
+        if f_cmd is None:
+            x = sim.step(u, scenario.control_period)[0]
+        else:  # a thruster-space controller: its thrusts go to the thrusters as they are
+            x = sim.step_thrusters(f_cmd, scenario.control_period)[0]
         f = sim.thrusts[0]
         commands[k], thrusts[k], states[k + 1], goal_index[k] = u, f, x, wp_i
         info = controller.info
@@ -157,6 +161,18 @@ def run(
     return make_result(scenario, plant, controller_name or type(controller).__name__, controller.action_limits,
                        states=states, commands=commands, thrusts=thrusts, cost=cost, ess=ess, compute_ms=compute,
                        goal_index=goal_index, invalid=invalid, infeasible=infeasible)  # fmt: skip
+
+
+def thruster_command_of(controller, count: int):
+    """The per-thruster command (``count``,) a controller planned (``controller.thruster_command``, the
+    thruster space of :class:`~warp_mppi.control.MPPIConfig`), or None: send its wrench."""
+    f = getattr(controller, "thruster_command", None)
+    if f is None:
+        return None
+    f = np.asarray(f, dtype=float)
+    if f.shape[-1] != count:
+        raise ValueError(f"the controller commands {f.shape[-1]} thrusters; the plant has {count}")
+    return f
 
 
 def make_result(scenario: Scenario, plant, controller_name: str, action_limits, *, states, commands, thrusts, cost,
@@ -207,6 +223,7 @@ def prepare_case(
     store_rollouts: bool = False,
     config_changes: dict | None = None,
     scenario_changes: dict | None = None,
+    action_space: str = "wrench",
 ) -> tuple[Scenario, MPPIConfig | None]:
     """The scenario and (for MPPI) the configuration of one case of :func:`run_case` (same
     arguments), without building the controller."""
@@ -230,7 +247,7 @@ def prepare_case(
             dt=scenario.control_period,
             state_weights=scenario.state_weights,
             store_rollouts=store_rollouts,
-            **(config_changes or {}),
+            **{"action_space": action_space, **(config_changes or {})},
         )
     return scenario, config
 
@@ -254,6 +271,7 @@ def run_case(
     scenario_changes: dict | None = None,
     state_noise=None,
     progress=None,
+    action_space: str = "wrench",
 ):
     """Build and run one scenario x controller x buoyancy case (``vehicle`` and ``buoyancy`` None: the
     scenario's); returns the Result.
@@ -265,7 +283,7 @@ def run_case(
     scenario, config = prepare_case(
         scenario_name, controller, buoyancy, vehicle=vehicle, preset=preset, device=device, samples=samples,
         horizon=horizon, duration=duration, seed=seed, store_rollouts=record is not None and rollouts > 0,
-        config_changes=config_changes, scenario_changes=scenario_changes,
+        config_changes=config_changes, scenario_changes=scenario_changes, action_space=action_space,
     )  # fmt: skip
     ctl = make_controller(controller, scenario, config=config)
     options = dict(controller_name=controller, device=device, progress=progress, state_noise=state_noise,

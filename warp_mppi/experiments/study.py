@@ -27,7 +27,7 @@ import numpy as np
 import warp as wp
 
 from .. import files, vehicles
-from ..control.mppi import MAX_HORIZON, MAX_SAMPLES, PRESETS
+from ..control.mppi import ACTION_SPACES, MAX_HORIZON, MAX_SAMPLES, PRESETS
 from ..devices import init_warp, quiet_warp
 from ..record import RecordingError, stalled
 from ..sim import PhysicsError
@@ -190,6 +190,8 @@ def add_common_arguments(p: argparse.ArgumentParser, *, record: bool = True) -> 
     p.add_argument("--samples", type=samples_int, default=2000, help="MPPI samples K (default 2000)")
     p.add_argument("--horizon", type=horizon_int, default=25, help="MPPI horizon T (default 25)")
     p.add_argument("--preset", default="default", choices=PRESETS, help="MPPI settings: default or paper")
+    p.add_argument("--action-space", default="wrench", choices=ACTION_SPACES,
+                   help="what MPPI samples: the body wrench (default) or one command per thruster")  # fmt: skip
     p.add_argument("--vehicle", default=None, help="built-in vehicle name or vehicle YAML file (default: scenario's)")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     p.add_argument("-v", "--verbose", action="store_true",
@@ -329,6 +331,7 @@ def _case_arguments(args, case: dict) -> dict:
         seed=kw.pop("seed", args.seed),
         vehicle=kw.pop("vehicle", args.vehicle),
         preset=kw.pop("preset", args.preset),
+        action_space=kw.pop("action_space", getattr(args, "action_space", "wrench")),
         **kw,
     )
 
