@@ -9,12 +9,16 @@ trajectory also: completed); every condition runs over --seeds seeds for MPPI, P
 
     python scenarios/robustness.py [--seeds 20] [--conditions current thruster thruster-midrun noise buoyancy mismatch]
         [--controllers mppi pid cascade] [--layout obstacles] [--device cpu] [--duration S] [--out DIR]
-        [--batch N] [--ray ADDRESS]
+        [--batch N] [--ray ADDRESS] [--action-space thrusters [--thruster-health told|estimated]]
 
 The runs go in batches (warp_mppi.experiments.run_batch: the MPPI runs in one batched controller, the
 PIDs beside them, the plants stepped together), --batch N runs at most N at a time (default: all that fit
 the device), with a progress line per batch; --ray auto|ray://HOST:10001 runs the batches as Ray tasks.
-The tables and files are those of one run at a time.
+The tables and files are those of one run at a time. With ``--action-space thrusters`` MPPI plans one
+command per thruster; ``--thruster-health told`` tells it the plant's thruster health (from the start,
+and at a mid-run fault), ``estimated`` has it estimate the health online
+(``MPPIConfig.estimate_thruster_health``); the table then adds the lowest estimate of a healthy
+thruster over all runs and steps, and the median final estimate of the failed thruster.
 """
 
 import sys
@@ -64,8 +68,14 @@ def main(argv=None) -> int:
                    help="conditions to run (default: all)")
     p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS,
                    help="controllers to run (default: all)")
+    p.add_argument("--thruster-health", default="unknown", choices=("unknown", "told", "estimated"),
+                   help="with --action-space thrusters: what MPPI knows of the thrusters' health (default unknown)")
     p.add_argument("--layout", default="obstacles", help="the task: a built-in name or a scenario file (default obstacles)")
     args = p.parse_args(argv)
+    if args.thruster_health != "unknown" and args.action_space != "thrusters":
+        p.error("--thruster-health told|estimated needs --action-space thrusters")
+    health = {"told": {"tell_thruster_health": True},
+              "estimated": {"config_changes": {"estimate_thruster_health": True}}}.get(args.thruster_health, {})
     thrusters = vehicles.load(args.vehicle or "rexrov2").thrusters.count
     layout = get_scenario(args.layout, **({"vehicle": args.vehicle} if args.vehicle else {}))
     duration = args.duration if args.duration is not None else layout.duration
@@ -75,6 +85,8 @@ def main(argv=None) -> int:
             for seed in range(args.seeds):
                 case = {"scenario_name": args.layout, "controller": ctl, "buoyancy": None, "seed": seed}
                 case.update(condition_case(cond, seed, thrusters, duration))
+                if ctl == "mppi":
+                    case.update(health)
                 case["label"] = cond
                 cases.append(case)
     results = run_study(args, cases, stem=lambda c: f"robust_{c['label']}_{c['controller']}_seed{c['seed']}",
@@ -94,6 +106,10 @@ def main(argv=None) -> int:
             row = [cond, ctl, f"{ok.sum()}/{len(runs)}", float(np.median(final)) if done else None,
                    float(final.max()) if done else None, f"{int((coll > 0).sum())}/{len(runs)}",
                    f"{len(runs) - len(done)}/{len(runs)}"]  # fmt: skip
+            if args.thruster_health == "estimated":
+                low = [r.metrics["min_healthy_thruster_health"] for r in done if r.metrics.get("min_healthy_thruster_health") is not None]
+                failed = [r.metrics["failed_thruster_health"] for r in done if r.metrics.get("failed_thruster_health") is not None]
+                row += [min(low) if low else None, float(np.median(failed)) if failed else None]
             if mission:
                 ok &= np.array([bool(r.metrics["completed"]) for r in done], dtype=bool)
                 row[2] = f"{ok.sum()}/{len(runs)}"
@@ -101,7 +117,10 @@ def main(argv=None) -> int:
                 row.append(float(np.median(cross)) if cross else None)  # None: no run got past 5 % of the path
             rows.append(row)
     header = ["condition", "controller", "success", "median final error (m)", "worst final error (m)",
-              "runs with collisions", "failed runs"] + (["median cross-track rms (m)"] if mission else [])  # fmt: skip
+              "runs with collisions", "failed runs"]  # fmt: skip
+    if args.thruster_health == "estimated":
+        header += ["lowest estimate of a healthy thruster", "median final estimate of the failed thruster"]
+    header += ["median cross-track rms (m)"] if mission else []
     emit(args, f"robustness_{args.layout}", markdown_table(header, rows))
     return 0
 

@@ -218,7 +218,7 @@ def test_thruster_space_rollout_costs_match_a_float64_reference(cpu_rollout):
         total += e @ (qt * e)
         want.append(total)
     np.testing.assert_allclose(got[:16], want, rtol=2e-3)
-    assert np.allclose(noise[:, :, 1].std(), 0.1, rtol=0.1)  # every thruster explores, failed or not
+    assert np.allclose(noise[:, :, 1].std(), 0.2, rtol=0.1)  # every thruster explores, failed or not (std 0.2)
 
 
 def test_thruster_command_is_within_each_thrusters_limits_and_gives_the_wrench():

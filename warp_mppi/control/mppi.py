@@ -54,6 +54,8 @@ from ..reference import Path, Trajectory, end_state
 from ..state import rotation_matrix
 from ..vehicles import Vehicle
 from .estimator import observer
+from .health import DEFAULT_TIME_CONSTANT as HEALTH_TIME_CONSTANT
+from .health import ThrusterHealthEstimator
 
 PAPER_STATE_WEIGHTS = (10.0, 10.0, 10.0, 100.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0)
 REFERENCE_LENGTH = 2.6  # m, the RexROV2's hull length, for which PAPER_STATE_WEIGHTS were tuned
@@ -101,7 +103,8 @@ class MPPIConfig:
             "wrench" per axis (fraction of the action limits), scalar or 6 values; with "thrusters"
             per thruster (fraction of each thruster's range: its max_thrust for forward commands, its
             |min_thrust| for reverse ones), scalar or one value per thruster of the vehicle. None = what
-            the vehicle file recommends (``mppi.noise_std``; in the thruster space its mean), else 0.25.
+            the vehicle file recommends (``mppi.noise_std``), else 0.25; in the thruster space that
+            times :func:`thruster_noise_scale` (the same exploration of each axis: BlueROV2 Heavy 0.2).
         state_weights: diagonal Q (10) of e = [p - p_g (3); theta (1); nu - nu_g (6)], >= 0; None (the
             default) = the paper's Q scaled for the controller's vehicle when it is built
             (:func:`vehicle_state_weights`: the position and linear-velocity weights divided by
@@ -163,6 +166,11 @@ class MPPIConfig:
             forward and reverse limits and its health, :meth:`MPPIController.set_thruster_health`,
             inside the rollout; kernels/thrusters.py). ``command()`` returns the body wrench either way;
             in the thruster space also :attr:`MPPIController.thruster_command`, the thrusts planned.
+        estimate_thruster_health: thruster space only: estimate each thruster's health online from
+            the measured motion against the thrusts commanded (:mod:`warp_mppi.control.health`) and
+            plan with the estimate (:attr:`MPPIController.thruster_health`); it replaces what
+            :meth:`MPPIController.set_thruster_health` set at every command.
+        health_time_constant: memory (s, >= dt) of that estimate.
     """
 
     samples: int = 2000
@@ -195,6 +203,8 @@ class MPPIConfig:
     threads: int | None = None
     cpu_rollout: str = "lanes"
     action_space: str = "wrench"
+    estimate_thruster_health: bool = False
+    health_time_constant: float = HEALTH_TIME_CONSTANT
 
     def __post_init__(self):
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
@@ -208,6 +218,14 @@ class MPPIConfig:
         set_("dt", checks.number("dt (s)", self.dt, low=0.0, high=10.0, strict=True))
         set_("temperature", checks.number("temperature", self.temperature, low=MIN_TEMPERATURE, high=MAX_TEMPERATURE))
         checks.choice("action_space", self.action_space, ACTION_SPACES)
+        set_("estimate_thruster_health", checks.flag("estimate_thruster_health", self.estimate_thruster_health))
+        if self.estimate_thruster_health and self.action_space != "thrusters":
+            raise ValueError("estimate_thruster_health=True needs action_space='thrusters' (it compares the motion "
+                             "with the thrusts the controller commanded)")  # fmt: skip
+        tau_h = checks.positive("health_time_constant (s)", self.health_time_constant)
+        if tau_h < self.dt:
+            raise ValueError(f"health_time_constant must be >= dt = {self.dt:g} s, got {tau_h:g}")
+        set_("health_time_constant", tau_h)
         if self.noise_std is not None:
             if self.action_space == "wrench":
                 set_("noise_std", tuple(checks.vector("noise_std", self.noise_std, 6, low=0.0, strict=True)))
@@ -407,7 +425,8 @@ def default_terminal_weights(config: MPPIConfig, vehicle: Vehicle) -> tuple:
 def default_noise_std(config: MPPIConfig, vehicle: Vehicle) -> np.ndarray:
     """The action noise std a controller of ``config`` uses with ``vehicle``: (6,) in the wrench space,
     (n,) per thruster in the thruster space; the config's, else the vehicle file's recommendation (in
-    the thruster space its mean), else :data:`DEFAULT_NOISE_STD`."""
+    the thruster space the same exploration: :func:`thruster_noise_scale` times its mean), else
+    :data:`DEFAULT_NOISE_STD` (the same way)."""
     if config.action_space == "wrench":
         std = (config.noise_std if config.noise_std is not None
                else vehicle.noise_std if vehicle.noise_std is not None else DEFAULT_NOISE_STD)  # fmt: skip
@@ -419,8 +438,23 @@ def default_noise_std(config: MPPIConfig, vehicle: Vehicle) -> np.ndarray:
                              f"got {len(config.noise_std)}")  # fmt: skip
         std = config.noise_std
     else:
-        std = float(np.mean(vehicle.noise_std)) if vehicle.noise_std is not None else DEFAULT_NOISE_STD
+        wrench = float(np.mean(vehicle.noise_std)) if vehicle.noise_std is not None else DEFAULT_NOISE_STD
+        limits = np.array(config.action_limits if config.action_limits is not None else vehicle.action_limits)
+        std = wrench * thruster_noise_scale(vehicle, limits)
     return np.broadcast_to(np.array(std, dtype=float), (n,)).copy()
+
+
+def thruster_noise_scale(vehicle: Vehicle, action_limits) -> float:
+    """The factor c that gives per-thruster noise c sigma about the wrench noise sigma of the wrench
+    space: the median over the actuated axes a of L_a / sqrt(sum_i (B_ai r_i)^2), with L_a the action
+    limit and r_i thruster i's range (the larger of max_thrust, |min_thrust|), i.e. independent noise
+    of std c sigma r_i on every thruster moves each axis about as much as noise of std sigma L_a on the
+    wrench (BlueROV2 Heavy: 2.0; RexROV2: 0.98)."""
+    thr = vehicle.thrusters
+    spread = np.sqrt(((thr.allocation_matrix * np.maximum(thr.max_thrust, -thr.min_thrust)) ** 2).sum(axis=1))
+    limits = np.asarray(action_limits, dtype=float)
+    axes = (limits > 0.0) & (spread > 0.0)
+    return float(np.median(limits[axes] / spread[axes]))
 
 
 def bytes_per_env(config: MPPIConfig) -> int:
@@ -716,6 +750,9 @@ class _MPPIBase:
         args.escape, args.positions = self._escape, self._positions
         args.slots, args.thrusters, args.health = self._slots, self._space, self._health
         args.action_std, args.action_weight = self._action_std, self._action_weight
+        self._health_estimator = (ThrusterHealthEstimator(vehicle, E, cfg.dt, cfg.integrator,
+                                                          time_constant=cfg.health_time_constant)
+                                  if cfg.estimate_thruster_health else None)  # fmt: skip
         self._recorded = None  # the CPU launches, recorded by the first command
         # Load (compile) every kernel once with a complete command, then start from a clean state;
         # on CUDA the same launches are then captured as one graph that command() replays.
@@ -753,6 +790,18 @@ class _MPPIBase:
         if self.device.is_cuda:
             with _LOCK:  # never during a graph capture
                 wp.copy(self._health, self._health_host)
+
+    def _estimate_health(self, rows: Sequence[int], states: np.ndarray) -> None:
+        """With ``estimate_thruster_health``: update the estimate of ``rows`` from their measured
+        ``states`` and the thrusts of their last command, and plan with it."""
+        est = self._health_estimator
+        if est is None:
+            return
+        f = None
+        if self._has_out:
+            f = self._last_out[rows, reduce.OUT_THRUST : reduce.OUT_THRUST + self.thruster_count].astype(np.float64)
+            f = np.clip(np.where(np.isfinite(f), f, 0.0), self.vehicle.thrusters.min_thrust, self.vehicle.thrusters.max_thrust)
+        self._write_health(rows, est.update(rows, states, f))
 
     def _thrust_plan(self) -> np.ndarray:
         """(E, T, n) thrusts (N) of the plan (thruster space)."""
@@ -849,6 +898,9 @@ class _MPPIBase:
                           outputs=[self._correction, self._covariance, self._last_command], device=self.device)  # fmt: skip
         self._last_out[rows] = 0.0
         self._warned[rows] = False
+        if self._health_estimator is not None:
+            self._health_estimator.reset(rows)
+            self._write_health(rows, np.ones((len(rows), self.thruster_count)))
 
     # -- optimisation ----------------------------------------------------------------------------
 
@@ -1181,9 +1233,18 @@ class _EnvAccess:
 
     @property
     def thruster_health(self) -> np.ndarray:
-        """(n,) the thruster health the rollouts assume."""
+        """(n,) the thruster health the rollouts assume: the one set, or the estimate with
+        ``estimate_thruster_health``."""
         eng = self._engine
         return eng._health.numpy()[self._index, : eng.thruster_count].astype(np.float64)
+
+    @property
+    def thruster_health_observed(self) -> np.ndarray | None:
+        """(n,) with ``estimate_thruster_health``: whether each thruster was commanded above 20 % of its
+        range within the last 3 ``health_time_constant``; where False its estimate is held at its last
+        value (a thruster not commanded since it failed cannot be observed). None without the estimate."""
+        est = self._engine._health_estimator
+        return None if est is None else est.observed[self._index].copy()
 
     def predict(self, state) -> np.ndarray:
         """(T+1, 13) states of the current plan integrated by the prediction model from ``state`` (13,)."""
@@ -1275,6 +1336,7 @@ class MPPIController(_EnvAccess, _MPPIBase):
         qn = float(np.sqrt(x[3:7] @ x[3:7]))
         if qn < 1e-9:
             raise ValueError("state: quaternion (columns 3:7, xyzw) must be non-zero")
+        self._estimate_health([0], x[None])
         row = self._host_x0_np[0]
         row[:] = x
         row[3:7] /= qn
@@ -1585,6 +1647,7 @@ class MPPIBatch(_MPPIBase):
         qn = np.sqrt((q[:, None, :] @ q[:, :, None])[:, 0, 0])  # the same products and sums as q @ q per row
         if np.any(qn < 1e-9):
             raise ValueError(f"states[{int(np.argmax(qn < 1e-9))}]: quaternion (columns 3:7, xyzw) must be non-zero")
+        self._estimate_health(list(range(E)), x)
         buf = self._host_x0_np
         buf[:] = x
         buf[:, 3:7] /= qn.astype(np.float32)[:, None]

@@ -50,6 +50,8 @@ class Case:
             default, as :func:`~warp_mppi.experiments.make_controller`); None for PIDs.
         state_noise: std (13,) of Gaussian noise on the measured state, or None.
         noise_seed: seed of the generator of that noise.
+        tell_thruster_health: tell a thruster-space MPPI the plant's thruster health at the start and
+            at each ``thruster_faults`` entry (see :func:`~warp_mppi.experiments.run`).
     """
 
     scenario: Scenario
@@ -57,6 +59,7 @@ class Case:
     config: MPPIConfig | None = None
     state_noise: tuple | None = None
     noise_seed: int = 0
+    tell_thruster_health: bool = False
 
 
 def _per_env(name: str, value, n: int, single: Callable[[object], bool]) -> list:
@@ -133,6 +136,7 @@ def run_batch(
     gains: str = "paper",
     measurement_faults=None,
     progress: Callable[[int, int], None] | None = None,
+    tell_thruster_health: bool | Sequence[bool] = False,
 ) -> list[Result]:
     """Run E scenarios together; one :class:`Result` per scenario, in order, with the metrics of
     :func:`~warp_mppi.experiments.run`.
@@ -157,6 +161,8 @@ def run_batch(
         measurement_faults: ``f(step, measured) -> measured`` per environment, or None (see
             :func:`~warp_mppi.experiments.run`).
         progress: optional ``callback(step, total)``, once per control step of the batch.
+        tell_thruster_health: per scenario, whether a thruster-space MPPI is told the plant's thruster
+            health (see :func:`~warp_mppi.experiments.run`).
 
     Bad input (no scenarios, sequences of the wrong length, MPPI environments of different K, T or
     dt, different control periods, result arrays larger than the free memory) raises
@@ -185,6 +191,8 @@ def run_batch(
     noise = _per_env("state_noise", state_noise, E, _is_vector)
     seeds = _per_env("noise_seeds", noise_seeds, E, lambda v: not isinstance(v, (list, tuple, np.ndarray)))
     faults = _per_env("measurement_faults", measurement_faults, E, lambda v: v is None or callable(v))
+    tell = [bool(checks.flag(f"tell_thruster_health[{i}]", v)) for i, v in
+            enumerate(_per_env("tell_thruster_health", tell_thruster_health, E, lambda v: isinstance(v, bool)))]
     configs = [(c if c is not None else _default_config(sc)) if n == "mppi" else None
                for sc, n, c in zip(scenarios, names, configs)]  # fmt: skip
     _check_batch(scenarios, names, configs)
@@ -195,7 +203,9 @@ def run_batch(
             raise TypeError(f"measurement_faults[{i}] must be callable or None")
     steps = max(int(round(sc.duration / sc.control_period)) for sc in scenarios)
     checks.memory(f"run_batch result arrays ({E} environments x {steps} steps)", E * result_bytes(steps), "cpu")
-    return _BatchRun(scenarios, names, configs, noise, seeds, faults, device, gains).run(progress)
+    run = _BatchRun(scenarios, names, configs, noise, seeds, faults, device, gains)
+    run.tell = [i for i in run.mppi if tell[i] and configs[i].action_space == "thrusters"]
+    return run.run(progress)
 
 
 class _BatchRun:
@@ -256,6 +266,8 @@ class _BatchRun:
         states[:, 0] = x
         commands, compute = np.empty((E, total, 6)), np.empty((E, total))
         cost, ess = np.full((E, total), np.nan), np.full((E, total), np.nan)
+        estimating = self.batch is not None and self.batch.config.estimate_thruster_health
+        estimates = np.ones((E, total, self.batch.thruster_count)) if estimating else None
         goal_index = np.empty((E, total), dtype=int)
         thrusts = [np.empty((len(rows), total, sim.thruster_count)) for rows, _, sim in self.groups]
         external = [np.zeros((len(rows), 6)) for rows, _, _ in self.groups]
@@ -298,6 +310,11 @@ class _BatchRun:
             for g in dirty:  # the health of every environment of the group, from its scenario at this time
                 rows = self.groups[g][0]
                 self.groups[g][2].set_thruster_health([scenarios[i].health_at(k * period) for i in rows])
+            told = [i for i in self.tell if k == 0 or any((k - 1) * period + 1e-9 < t <= k * period + 1e-9
+                                                            for t, _, _ in scenarios[i].thruster_faults)]  # fmt: skip
+            if told:  # a thruster-space MPPI told the health the plant has from this step on
+                self.batch.set_thruster_health([scenarios[i].health_at(k * period) for i in told],
+                                               envs=[self.slot[i] for i in told])  # fmt: skip
             for i in multi:
                 sc = scenarios[i]
                 if wp_i[i] < len(sc.waypoints) - 1 and np.linalg.norm(x[i, :3] - sc.waypoints[wp_i[i]][:3]) < sc.switch_distance:
@@ -325,6 +342,8 @@ class _BatchRun:
                     for i in mppi[alive[mppi]]:
                         fail(int(i), k, f"MPPI command at step {k} raised {type(exc).__name__}: {exc}")
                 compute[mppi, k] = (time.perf_counter() - t0) * 1e3
+                if estimates is not None:
+                    estimates[mppi, k] = self.batch.thruster_health
             for i, pid in self.pids.items():
                 if alive[i]:
                     t0 = time.perf_counter()
@@ -369,6 +388,7 @@ class _BatchRun:
                 commands=commands[i, :n].copy(), thrusts=thrusts[g][r, :n].copy(), cost=cost[i, :n].copy(),
                 ess=ess[i, :n].copy(), compute_ms=compute[i, :n].copy(), goal_index=goal_index[i, :n].copy(),
                 invalid=int(invalid[i]), infeasible=int(infeasible[i]),
+                health_estimates=estimates[i, :n].copy() if estimates is not None and i in self.slot else None,
             )  # fmt: skip
             result.error = error
             results.append(result)
@@ -465,6 +485,7 @@ def run_cases(cases: Sequence[Case], *, device="cpu", batch_size: int | None = N
         done = run_batch(
             [c.scenario for c in chosen], controllers=[c.controller for c in chosen], configs=[c.config for c in chosen],
             state_noise=[c.state_noise for c in chosen], noise_seeds=[c.noise_seed for c in chosen], device=device,
+            tell_thruster_health=[c.tell_thruster_health for c in chosen],
             progress=callback,
         )  # fmt: skip
         for i, r in zip(rows, done):

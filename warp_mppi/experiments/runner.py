@@ -78,6 +78,7 @@ def run(
     state_noise: Sequence[float] | None = None,
     rng: np.random.Generator | None = None,
     measurement_fault: Callable[[int, np.ndarray], np.ndarray] | None = None,
+    tell_thruster_health: bool = False,
 ) -> Result:
     """Run ``controller`` on the scenario's plant.
 
@@ -94,6 +95,9 @@ def run(
         measurement_fault: optional ``f(step, measured) -> measured`` to corrupt measurements; a
             non-finite measurement is replaced by the last good one and counted in
             ``metrics["invalid_measurements"]``.
+        tell_thruster_health: tell the controller (one with ``set_thruster_health``, a thruster-space
+            MPPI) the plant's thruster health (``scenario.health_at``) before the first step and at the
+            step at which each ``thruster_faults`` entry takes effect.
     """
     if not isinstance(controller, Controller):
         raise TypeError(
@@ -117,11 +121,15 @@ def run(
     states[0] = x
     last_good = x
     invalid = infeasible = 0
+    estimates = [] if getattr(controller, "thruster_health_observed", None) is not None else None
     wp_i = 0
     noise = None if state_noise is None else np.asarray(state_noise, float)
     rng = rng or np.random.default_rng(0)
     pushes = list(scenario.external_forces)
     faults = list(scenario.thruster_faults)
+    tell = tell_thruster_health and callable(getattr(controller, "set_thruster_health", None))
+    if tell:
+        controller.set_thruster_health(scenario.health_at(0.0))
     for k in range(steps):
         while pushes and pushes[0][0] <= k * scenario.control_period + 1e-9:
             sim.set_external_force(pushes.pop(0)[1])
@@ -129,6 +137,8 @@ def run(
             while faults and faults[0][0] <= k * scenario.control_period + 1e-9:
                 faults.pop(0)
             sim.set_thruster_health(scenario.health_at(k * scenario.control_period))
+            if tell:
+                controller.set_thruster_health(scenario.health_at(k * scenario.control_period))
         if wp_i < n - 1 and np.linalg.norm(x[:3] - scenario.waypoints[wp_i][:3]) < scenario.switch_distance:
             wp_i += 1
             controller.set_goal(scenario.waypoints[wp_i])
@@ -143,6 +153,8 @@ def run(
         t0 = time.perf_counter()
         u = controller.command(measured)
         compute[k] = (time.perf_counter() - t0) * 1e3
+        if estimates is not None:
+            estimates.append(controller.thruster_health)
         f_cmd = thruster_command_of(controller, sim.thruster_count)
         if f_cmd is None:
             x = sim.step(u, scenario.control_period)[0]
@@ -160,7 +172,26 @@ def run(
             progress(k + 1, steps)
     return make_result(scenario, plant, controller_name or type(controller).__name__, controller.action_limits,
                        states=states, commands=commands, thrusts=thrusts, cost=cost, ess=ess, compute_ms=compute,
-                       goal_index=goal_index, invalid=invalid, infeasible=infeasible)  # fmt: skip
+                       goal_index=goal_index, invalid=invalid, infeasible=infeasible,
+                       health_estimates=None if estimates is None else np.array(estimates))  # fmt: skip
+
+
+def _health_metrics(scenario: Scenario, estimates: np.ndarray) -> dict:
+    """The metrics of the thruster health estimates (steps, n) (see :func:`make_result`)."""
+    period = scenario.control_period
+    truth = np.array([scenario.health_at(k * period) for k in range(len(estimates))])  # during step k
+    healthy = truth >= 1.0
+    failed = truth[-1] < 1.0
+    out = {"min_healthy_thruster_health": float(estimates[healthy].min()) if healthy.any() else None,
+           "failed_thruster_health": float(estimates[-1, failed].mean()) if failed.any() else None,
+           "health_detection_time": None}  # fmt: skip
+    if failed.any():
+        start = max([t for t, _, _ in scenario.thruster_faults] + [0.0])
+        for k in range(len(estimates)):
+            if k * period >= start - 1e-9 and np.all(estimates[k, failed] < 0.5):
+                out["health_detection_time"] = float(k * period)
+                break
+    return out
 
 
 def thruster_command_of(controller, count: int):
@@ -176,9 +207,15 @@ def thruster_command_of(controller, count: int):
 
 
 def make_result(scenario: Scenario, plant, controller_name: str, action_limits, *, states, commands, thrusts, cost,
-                ess, compute_ms, goal_index, invalid: int, infeasible: int) -> Result:  # fmt: skip
+                ess, compute_ms, goal_index, invalid: int, infeasible: int, health_estimates=None) -> Result:  # fmt: skip
     """The :class:`Result` and metrics of a finished run of N steps (the arrays of :class:`Result`;
-    ``invalid`` corrupt measurements, ``infeasible`` steps without a finite-cost sample)."""
+    ``invalid`` corrupt measurements, ``infeasible`` steps without a finite-cost sample;
+    ``health_estimates`` (N, n) the controller's thruster health estimate at each step, or None).
+
+    With health estimates the metrics add ``min_healthy_thruster_health`` (the lowest estimate of a
+    thruster the plant had healthy at that step), ``failed_thruster_health`` (the final estimate of
+    the thrusters failed at the end, their mean; None if none) and ``health_detection_time`` (s,
+    the first time after the last failure that every failed thruster was estimated below 0.5)."""
     steps = len(commands)
     t = np.arange(steps + 1) * scenario.control_period
     errors = axis_errors(states, scenario.waypoints[-1])
@@ -188,6 +225,8 @@ def make_result(scenario: Scenario, plant, controller_name: str, action_limits, 
     metrics.update(reference_metrics(scenario, float(plant.hull.size[0]), t, states))
     metrics["invalid_measurements"] = invalid
     metrics["infeasible_steps"] = infeasible
+    if health_estimates is not None and len(health_estimates):
+        metrics.update(_health_metrics(scenario, health_estimates))
     metrics["commands_within_limits"] = bool(
         np.all(np.isfinite(commands)) and np.all(np.abs(commands) <= np.asarray(action_limits) + 1e-9)
     )
@@ -272,6 +311,7 @@ def run_case(
     state_noise=None,
     progress=None,
     action_space: str = "wrench",
+    tell_thruster_health: bool = False,
 ):
     """Build and run one scenario x controller x buoyancy case (``vehicle`` and ``buoyancy`` None: the
     scenario's); returns the Result.
@@ -287,7 +327,7 @@ def run_case(
     )  # fmt: skip
     ctl = make_controller(controller, scenario, config=config)
     options = dict(controller_name=controller, device=device, progress=progress, state_noise=state_noise,
-                   rng=np.random.default_rng(seed))  # fmt: skip
+                   rng=np.random.default_rng(seed), tell_thruster_health=tell_thruster_health)  # fmt: skip
     if record is None:
         return run(scenario, ctl, **options)
     with Recorder(record, scenario, rollouts=rollouts, force=force) as rec:

@@ -455,8 +455,10 @@ def run_study(args, cases: Iterable[dict], *, stem: Callable[[dict], str],
     for case in cases:
         kw = _case_arguments(args, case)
         noise = kw.pop("state_noise", None)
+        tell = bool(kw.pop("tell_thruster_health", False))
         scenario, config = prepare_case(**kw)
-        built.append(Case(scenario, kw["controller"], config, None if noise is None else tuple(noise), kw["seed"]))
+        built.append(Case(scenario, kw["controller"], config, None if noise is None else tuple(noise), kw["seed"],
+                          tell_thruster_health=tell))  # fmt: skip
     results = []
     with counted_warnings(results):
         if args.ray:
