@@ -275,3 +275,83 @@ def test_step_thrusters_applies_each_thrust_clipped_with_health():
     np.testing.assert_allclose(sim.thrusts[0], applied, atol=1e-6)
     with pytest.raises(ValueError, match="thrust_commands"):
         sim.step_thrusters(np.ones(6), 0.01)
+
+
+# -- thruster health estimated online -------------------------------------------------------------------
+
+
+def excite(sim, est, steps, rng, *, noise=None, idle=()):
+    """Drive the plant with varying thrusts (20-60 % of each range, random signs; ``idle`` thrusters at
+    0) and feed the estimator the measurements; returns the estimates after each step."""
+    n = sim.thruster_count
+    out, f = [], None
+    x = sim.states[0]
+    for k in range(steps):
+        measured = x if noise is None else x + rng.normal(size=13) * noise
+        out.append(est.update([0], measured[None], None if f is None else f[None])[0])
+        f = rng.choice([-1.0, 1.0], n) * rng.uniform(0.2, 0.6, n) * 30.0
+        f[list(idle)] = 0.0
+        x = sim.step_thrusters(f, 0.1)[0]
+    return np.array(out)
+
+
+@pytest.mark.parametrize("noise", [None, (0.05,) * 3 + (0.005,) * 4 + (0.02,) * 6])  # the robustness suite's
+def test_health_estimate_finds_a_failed_thruster_and_clears_the_healthy_ones(noise):
+    from warp_mppi.control.health import ThrusterHealthEstimator
+
+    rng = np.random.default_rng(3)
+    plant = Simulator(load("bluerov2-heavy"), physics_dt=0.01)
+    x0 = np.zeros(13)
+    x0[2], x0[6] = -50.0, 1.0
+    plant.reset(x0)
+    est = ThrusterHealthEstimator(load("bluerov2-heavy", variant="controller"), 1, 0.1, "rk2")
+    healthy = excite(plant, est, 30, rng, noise=noise)  # 3 s healthy
+    assert healthy.min() > 0.8, healthy.min()
+    h = np.ones(8)
+    h[5] = 0.0
+    plant.set_thruster_health(h)
+    after = excite(plant, est, 30, rng, noise=noise)  # 3 s with thruster 5 dead
+    below = np.flatnonzero(after[:, 5] < 0.5)
+    assert len(below) and below[0] <= 30 and after[-1, 5] < 0.3, after[:, 5].round(2)
+    assert np.delete(after, 5, axis=1).min() > 0.8 if noise is None else np.delete(after[-1], 5).min() > 0.6
+    assert est.observed[0].all()
+
+
+def test_a_thruster_not_commanded_since_it_failed_keeps_its_estimate():
+    from warp_mppi.control.health import ThrusterHealthEstimator
+
+    rng = np.random.default_rng(4)
+    plant = Simulator(load("bluerov2-heavy"), physics_dt=0.01)
+    x0 = np.zeros(13)
+    x0[2], x0[6] = -50.0, 1.0
+    plant.reset(x0)
+    est = ThrusterHealthEstimator(load("bluerov2-heavy", variant="controller"), 1, 0.1, "rk2")
+    excite(plant, est, 20, rng)
+    h = np.ones(8)
+    h[2] = 0.0
+    plant.set_thruster_health(h)
+    held = excite(plant, est, 60, rng, idle=(2,))  # 6 s: thruster 2 never commanded
+    assert np.all(np.abs(held[:, 2] - held[0, 2]) < 0.05) and held[-1, 2] > 0.9  # cannot be seen: kept
+    assert not est.observed[0, 2] and est.observed[0, [0, 1, 3]].all()
+    after = excite(plant, est, 30, rng)  # commanded again: found
+    assert after[-1, 2] < 0.3
+
+
+def test_mppi_estimates_health_in_closed_loop_and_config_checks():
+    from warp_mppi.control import MPPIConfig
+    from warp_mppi.experiments import get_scenario, make_controller, run
+
+    with pytest.raises(ValueError, match="estimate_thruster_health=True needs action_space='thrusters'"):
+        MPPIConfig(estimate_thruster_health=True)
+    with pytest.raises(ValueError, match="health_time_constant"):
+        MPPIConfig(action_space="thrusters", estimate_thruster_health=True, health_time_constant=0.05)
+    sc = get_scenario("forward", vehicle="bluerov2-heavy", duration=6.0, thruster_faults=((1.0, 3, 0.0),))
+    cfg = MPPIConfig(state_weights=sc.state_weights, samples=256, horizon=15, action_space="thrusters",
+                     estimate_thruster_health=True)  # fmt: skip
+    ctl = make_controller("mppi", sc, config=cfg)
+    r = run(sc, ctl)
+    assert ctl.thruster_health[3] < 0.5 and r.metrics["health_detection_time"] is not None
+    assert r.metrics["failed_thruster_health"] < 0.5 and r.metrics["min_healthy_thruster_health"] > 0.3
+    assert ctl.thruster_health_observed is not None
+    ctl.reset()
+    assert np.array_equal(ctl.thruster_health, np.ones(8))

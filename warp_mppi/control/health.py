@@ -15,8 +15,9 @@ With y = nu_k - nu(x_k-1, tau_c) + J tau_c and the regressor ``Phi = [J B diag(f
 
     sum_j lambda^(k-j) |y_j - Phi_j theta|^2 + rho |D (theta - theta_k-1)|^2,
 
-an exponentially weighted least squares (forgetting factor lambda = 1 - dt / time_constant) whose
-second term holds theta where the data say nothing: ``D = diag(s_i)`` with s_i the velocity change a
+an exponentially weighted least squares (forgetting factor lambda = 1 - dt / time_constant), started
+from "all healthy, no bias" weighted as ``START_WEIGHT`` (10) periods of full-range commands (and
+forgotten as they are), whose second term holds theta where the data say nothing: ``D = diag(s_i)`` with s_i the velocity change a
 full-range command of thruster i makes in one period (and the bias's scale for b), so that
 rho = ``prior_weight`` weighs "no change" as much as ``prior_weight`` periods of commands at full range
 would. It is solved at every period from the accumulated normal equations
@@ -37,8 +38,9 @@ import numpy as np
 from .. import model as vehicle_model
 from ..vehicles import Vehicle
 
-DEFAULT_TIME_CONSTANT = 1.5  # s, memory of the estimate
+DEFAULT_TIME_CONSTANT = 1.0  # s, memory of the estimate
 DEFAULT_PRIOR_WEIGHT = 0.5  # periods of full-range commands that "no change" weighs as much as
+START_WEIGHT = 10.0  # periods of full-range commands the starting estimate (all healthy) is worth
 DEFAULT_EXCITATION = 0.2  # fraction of a thruster's range above which a command observes its health
 BIAS_SCALE = 0.05  # m/s (rad/s) per period: the bias's prior scale
 
@@ -79,6 +81,7 @@ class ThrusterHealthEstimator:
         full = np.linalg.norm(self._gain, axis=0) * np.maximum(self._max, -self._min)
         scale = np.r_[full, np.full(6, BIAS_SCALE)]
         self._prior = prior_weight * np.diag(scale**2)
+        self._start = START_WEIGHT * np.diag(scale**2)
         self.reset()
 
     def reset(self, envs=None) -> None:
@@ -94,10 +97,10 @@ class ThrusterHealthEstimator:
             self._thrust = np.zeros((E, n))  # the thrust the lag had reached at the start of the period
             self._last_seen = np.full((E, n), -np.inf)
             self._time = np.zeros(E)
-        for e in rows:
+        for e in rows:  # the start: healthy, as if START_WEIGHT periods had said so (forgotten as any data)
             self._theta[e] = np.r_[np.ones(n), np.zeros(6)]
-            self._A[e] = 0.0
-            self._g[e] = 0.0
+            self._A[e] = self._start
+            self._g[e] = self._start @ self._theta[e]
             self._valid[e] = False
             self._thrust[e] = 0.0
             self._last_seen[e] = -np.inf
