@@ -506,3 +506,43 @@ def test_obstacles_from_the_simulator_and_from_a_file(context, tmp_path):
     (tmp_path / "bad.json").write_text('[{"type": "cube", "size": 1}]')
     with pytest.raises(ParameterError, match="obstacles_file.*cylinder' or 'sphere"):
         ControllerNode(context=context, parameter_overrides=params(obstacles_file=str(tmp_path / "bad.json")))
+
+
+# -- the thruster space and thruster health ------------------------------------------------------------
+
+
+def test_thruster_space_node_sends_its_planned_thrusts_and_takes_health_on_a_topic(context):
+    ctl = controller_node(context, samples=200, horizon=10, seed=2, odometry_timeout=100.0, action_space="thrusters")
+    feed = Feeder(context, ctl)
+    health = feed.node.create_publisher(Float64MultiArray, ctl.params.thruster_health_topic, 10)
+    spin_until(context, lambda: health.get_subscription_count() > 0, "discovery of the health topic")
+    health.publish(Float64MultiArray(data=[1.0, 1.0, 0.0, 1.0, 0.5, 1.0]))
+    feed.flush()
+    np.testing.assert_array_equal(ctl.controller.thruster_health, [1.0, 1.0, 0.0, 1.0, 0.5, 1.0])
+    refused = ctl.refused_messages
+    health.publish(Float64MultiArray(data=[1.0] * 5))  # one per thruster, or refused
+    health.publish(Float64MultiArray(data=[1.0] * 5 + [1.5]))
+    feed.flush()
+    assert ctl.refused_messages == refused + 2 and ctl.controller.thruster_health[2] == 0.0
+    x = START.copy()
+    x[7] = 0.2
+    feed.tick(100_000_000, x)
+    spin_until(context, lambda: min(map(len, feed.thrusts.values())) > 0 and feed.status, "thrusts and status")
+    np.testing.assert_allclose([feed.thrusts[i][-1] for i in range(6)], ctl.controller.thruster_command, atol=1e-9)
+    status = dict(zip(msgs.STATUS_FIELDS, feed.status[-1]))
+    assert [status[f"thruster_health_{i}"] for i in range(6)] == [1.0, 1.0, 0.0, 1.0, 0.5, 1.0]
+    assert np.isnan(status["thruster_health_6"])
+
+
+def test_sim_thruster_input_goes_to_the_thrusters_as_it_is(context):
+    sim = add(context, SimNode(context=context, parameter_overrides=params(input="thrusters", rate_factor=0.0,
+                                                                            lockstep_period=0.1)))  # fmt: skip
+    node = add(context, rclpy.create_node("thruster_probe", context=context))
+    pubs = [node.create_publisher(Float64, f"/rexrov/thrusters/id_{i}/input", 10) for i in range(6)]
+    spin_until(context, lambda: all(p.get_subscription_count() for p in pubs), "discovery")
+    f = np.array([100.0, -50.0, 20.0, 0.0, 300.0, -300.0])  # not a wrench that pinv allocation gives back
+    for p, v in zip(pubs, f):
+        p.publish(Float64(data=float(v)))
+    spin_until(context, lambda: sim.time_ns >= 200_000_000, "two lockstep periods")
+    ratio = sim.sim.thrusts[0][f != 0] / f[f != 0]  # delivered as sent, each through the same 0.05 s lag
+    assert np.allclose(ratio, ratio[0], rtol=1e-4) and ratio[0] > 0.9, ratio

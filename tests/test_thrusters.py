@@ -233,6 +233,9 @@ def test_thruster_command_is_within_each_thrusters_limits_and_gives_the_wrench()
         np.testing.assert_allclose(u, want, rtol=1e-4, atol=1e-4)
     assert np.array_equal(ctl.thruster_health, [1.0] * 7 + [0.0])
     assert ctl.plan.shape == (8, 8) and ctl.action_space == "thrusters"
+    # every thruster's plan is updated, those of the second six-vector slot (6, 7) too
+    w, eps = ctl.weights, ctl.noise  # (K,), (K, T, 8) of the last command
+    assert np.all(np.abs(np.einsum("k,ktn->tn", w, eps)).max(axis=0) > 1e-4) and np.all(np.abs(ctl.plan).max(axis=0) > 0.0)
     with pytest.raises(ValueError, match=r"health must lie in \[0, 1\].*thruster 3 is 2"):
         ctl.set_thruster_health([1, 1, 1, 2, 1, 1, 1, 1])
     with pytest.raises(ValueError, match="health"):
@@ -355,3 +358,26 @@ def test_mppi_estimates_health_in_closed_loop_and_config_checks():
     assert ctl.thruster_health_observed is not None
     ctl.reset()
     assert np.array_equal(ctl.thruster_health, np.ones(8))
+
+
+def test_thruster_space_run_sends_its_thrusts_and_records_them(tmp_path):
+    import rerun as rr
+
+    from warp_mppi.control import MPPIConfig
+    from warp_mppi.experiments import get_scenario, make_controller, run, run_batch
+    from warp_mppi.record import Recorder
+
+    sc = get_scenario("forward", vehicle="bluerov2-heavy", duration=2.0)
+    cfg = MPPIConfig(state_weights=sc.state_weights, samples=128, horizon=10, action_space="thrusters")
+    sent = []
+    ctl = make_controller("mppi", sc, config=cfg)
+    with Recorder(tmp_path / "t.rrd", sc, rollouts=4) as rec:
+        single = run(sc, ctl, recorder=rec, progress=lambda k, n: sent.append(ctl.thruster_command))
+    # the plant got the planned thrusts as they are (its thrusts follow them through the 0.02 s lag)
+    np.testing.assert_allclose(single.thrusts[-1], sent[-1], rtol=0.02, atol=0.05)
+    assert single.metrics["commands_within_limits"] and single.states[-1, 0] > sc.start[0] + 0.3
+    entities = {c.entity_path for c in rr.chunk.RrdReader(str(tmp_path / "t.rrd")).stream().to_chunks()}
+    assert {"/plots/thruster_command", "/plots/thruster_health", "/plots/thrust"} <= entities
+    batch = run_batch([sc, sc.replace(thruster_faults=((1.0, 0, 0.0),))], configs=cfg)
+    np.testing.assert_allclose(batch[0].states, single.states, atol=1e-5)  # the batch is the single run
+    assert not np.allclose(batch[1].states, single.states, atol=1e-5)

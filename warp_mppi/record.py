@@ -14,6 +14,10 @@ Entity layout (timelines ``step`` and ``sim_time``)::
     plots/error/angle           Scalars roll pitch yaw (rad)
     plots/wrench                Scalars X Y Z K M N (N, N m)
     plots/thrust                Scalars per thruster (N)
+    plots/thruster_command      Scalars per thruster: the thrust planned (N) (thruster-space MPPI; not
+                                in the default blueprint)
+    plots/thruster_health       Scalars per thruster: the health MPPI plans with, told or estimated
+                                (thruster-space MPPI; not in the default blueprint)
     plots/cost                  Scalars min, mean rollout cost (sampling controllers)
     plots/ess                   Scalars effective sample size (sampling controllers)
     plots/disturbance           Scalars estimated disturbance: world force X Y Z (N), body moment K M N (N m)
@@ -375,6 +379,10 @@ class Recorder:
         self._scalars("plots/error/angle", k, sim_time, err[3:])
         self._scalars("plots/wrench", k, sim_time, command)
         self._scalars("plots/thrust", k, sim_time, thrusts)
+        planned = getattr(controller, "thruster_command", None)
+        if planned is not None:  # a thruster-space controller: what it sent, and the health it assumed
+            self._scalars("plots/thruster_command", k, sim_time, planned)
+            self._scalars("plots/thruster_health", k, sim_time, controller.thruster_health)
         self._scalars("plots/compute_ms", k, sim_time, [compute_ms])
         if self._mission is not None:
             path, window = self._mission

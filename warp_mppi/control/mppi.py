@@ -940,7 +940,7 @@ class _MPPIBase:
                       inputs=[self._costs, self._collided, self._escape, self._temperatures, int(cfg.normalize_costs),
                               block],
                       outputs=[self._sample_weights, self._out], device=dev, record_cmd=record, **blocks),
-            wp.launch(reduce.update_kernel, dim=E * T * block,
+            wp.launch(reduce.update_kernel, dim=E * T * self._per_step * block,
                       inputs=[self._sample_weights, self._noise, self._out, block], outputs=[self._plan],
                       device=dev, record_cmd=record, **blocks),
         ]  # fmt: skip

@@ -1,9 +1,13 @@
 """The MPPI controller as a ROS 2 node (public rclpy API only).
 
 Inputs: odometry (nav_msgs/Odometry), goal (geometry_msgs/PoseStamped), a path to follow (nav_msgs/Path
-on ``path_topic`` at ``path_speed``, heading along it), obstacles (visualization_msgs/MarkerArray). Outputs at the control rate: the body wrench
-(geometry_msgs/WrenchStamped), one std_msgs/Float64 per thruster, the plan (nav_msgs/Path) and a status
-(std_msgs/Float64MultiArray, layout in :data:`~warp_mppi.ros.messages.STATUS_FIELDS`).
+on ``path_topic`` at ``path_speed``, heading along it), obstacles (visualization_msgs/MarkerArray), thruster
+health (std_msgs/Float64MultiArray on ``thruster_health_topic``, one value in [0, 1] per thruster; used with
+``action_space: thrusters``). Outputs at the control rate: the body wrench
+(geometry_msgs/WrenchStamped), one std_msgs/Float64 per thruster (the planned thrusts with
+``action_space: thrusters``, else the wrench allocated by pinv and clipping), the plan (nav_msgs/Path)
+and a status (std_msgs/Float64MultiArray, layout in :data:`~warp_mppi.ros.messages.STATUS_FIELDS`, the
+health MPPI plans with, told or estimated, among it).
 
 Timing: a command is computed in the odometry callback, on the first odometry whose stamp reaches the
 next control instant (a grid of 1/rate from the first command), so the latency from odometry to wrench
@@ -82,6 +86,8 @@ class ControllerNode(guard.Warnings, prm.ParameterNode):
             raise prm.ParameterError("vehicle", str(exc)) from None
         changes = {k: getattr(p, k) for k in ("samples", "horizon", "seed", "collision_margin") if getattr(p, k) is not None}
         changes["device"] = p.device
+        changes["action_space"] = p.action_space
+        changes["estimate_thruster_health"] = p.estimate_thruster_health
         if p.rate is not None:
             changes["dt"] = 1.0 / p.rate
         try:
@@ -140,6 +146,8 @@ class ControllerNode(guard.Warnings, prm.ParameterNode):
             self.create_subscription(Path, p.path_topic, self._on_path, 10)
         if p.obstacles_topic:
             self.create_subscription(MarkerArray, p.obstacles_topic, self._on_obstacles, 10)
+        if p.thruster_health_topic and n_thr:
+            self.create_subscription(Float64MultiArray, p.thruster_health_topic, self._on_health, 10)
         self._watchdog_timer = self.create_timer(cfg.dt, self._watchdog)
         self.get_logger().info(
             f"MPPI K={cfg.samples} T={cfg.horizon} dt={cfg.dt:g} s on {cfg.device}; odometry {p.odometry_topic}, "
@@ -242,7 +250,8 @@ class ControllerNode(guard.Warnings, prm.ParameterNode):
         w = msgs.wrench_msg(u, msgs.time_msg(max(now, stamp)), p.base_frame, ned=self._ned)
         self._wrench_pub.publish(w)
         if self._thruster_pubs:
-            for pub, f in zip(self._thruster_pubs, self.vehicle.thrusters.allocate(u, "clip")):
+            planned = ctl.thruster_command  # the thruster space: the thrusts MPPI planned, sent as they are
+            for pub, f in zip(self._thruster_pubs, planned if planned is not None else self.vehicle.thrusters.allocate(u, "clip")):
                 pub.publish(Float64(data=float(f)))
         latency_ms = (time.perf_counter() - t_in) * 1e3
         self.mode = msgs.MODE_ACTIVE
@@ -265,11 +274,36 @@ class ControllerNode(guard.Warnings, prm.ParameterNode):
         dist = float(np.linalg.norm(x[:3] - self.controller.goal[:3])) if (x is not None and self._has_goal) else np.nan
         values = [self.mode, ess, min_cost, mean_cost, compute_ms, latency_ms, age, *disturbance_of(self.controller),
                   dist, self.callback_errors, self.refused_messages, *model_correction_of(self.controller),
-                  *current_estimate_of(self.controller)]  # fmt: skip
+                  *current_estimate_of(self.controller), *self._health_status()]  # fmt: skip
         m = Float64MultiArray()
         m.layout.dim.append(MultiArrayDimension(label=",".join(msgs.STATUS_FIELDS), size=len(values), stride=len(values)))
         m.data = [float(v) for v in values]
         self._status_pub.publish(m)
+
+    def _health_status(self) -> np.ndarray:
+        """(16,) the thruster health MPPI plans with (thruster space), NaN past the vehicle's thrusters."""
+        out = np.full(16, np.nan)
+        if self.config.action_space == "thrusters":
+            h = self.controller.thruster_health
+            out[: len(h)] = h
+        return out
+
+    @guard.boundary("health")
+    def _on_health(self, msg: Float64MultiArray) -> None:
+        n = self.vehicle.thrusters.count
+        h = np.asarray(msg.data, dtype=float)
+        problem = None
+        if h.shape != (n,):
+            problem = f"{len(h)} values; the vehicle has {n} thrusters"
+        elif not np.all(np.isfinite(h)) or np.any((h < 0.0) | (h > 1.0)):
+            problem = f"values must lie in [0, 1], got {h.tolist()}"
+        elif self.config.action_space != "thrusters":
+            problem = "it is used only with action_space thrusters"
+        if problem is not None:
+            self.refused_messages += 1
+            self._warn(f"thruster health refused on {self.params.thruster_health_topic}: {problem}", "health")
+            return
+        self.controller.set_thruster_health(h)
 
     def _publish_zero(self, now: int, mode: float, stamp: int | None = None) -> None:
         """The zero wrench; ``stamp``: of the (valid) odometry it answers, if any."""

@@ -154,6 +154,10 @@ def topic(v):
     return None
 
 
+def topic_or_off(v):
+    return None if v == "" else topic(v)
+
+
 def thruster_prefix(v):
     """<prefix><i>/input must be a valid topic name (ROS 2 tokens cannot start with a digit)."""
     return None if v == "" else (topic(f"{v}0/input") and f"gives invalid topic names such as {v}0/input")
@@ -183,6 +187,10 @@ CONTROLLER = (
     Param("collision_margin", None, "float", "clearance (m) the plan keeps from obstacles (default: the preset's)",
           at_least(0.0)),
     Param("device", "cpu", "str", "Warp device: cpu, cuda or cuda:N", device),
+    Param("action_space", "wrench", "str", "what MPPI samples: wrench or thrusters (one command per thruster, "
+          "published on the per-thruster topics)", one_of("wrench", "thrusters")),
+    Param("estimate_thruster_health", False, "bool", "with action_space thrusters: estimate each thruster's "
+          "health online (in the status)"),
     Param("goal", (), "floats", "initial goal [x, y, z] or [x, y, z, qx, qy, qz, qw] in world_frame; [] = none",
           lengths=(3, 7)),
     Param("obstacles_file", "", "str", "JSON/YAML file of cylinders and spheres (world frame); '' = none"),
@@ -203,6 +211,9 @@ CONTROLLER = (
     Param("wrench_topic", "/rexrov/thruster_manager/input_stamped", "str", "geometry_msgs/WrenchStamped out", topic),
     Param("thruster_topic_prefix", "/rexrov/thrusters/id_", "str",
           "std_msgs/Float64 out on <prefix><i>/input per thruster, N ('' = off)", thruster_prefix),
+    Param("thruster_health_topic", "/rexrov/thrusters/health", "str", "std_msgs/Float64MultiArray in: one "
+          "health in [0, 1] per thruster, in the vehicle file's order, that MPPI plans with in the thruster "
+          "space ('' = off)", topic_or_off),
     Param("plan_topic", "/rexrov/mppi/plan", "str", "nav_msgs/Path out ('' = off)", topic),
     Param("status_topic", "/rexrov/mppi/status", "str", "std_msgs/Float64MultiArray out ('' = off)", topic),
 )  # fmt: skip

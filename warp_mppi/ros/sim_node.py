@@ -6,9 +6,11 @@ in world_frame, twist in base_frame, ENU/FLU), so controllers run with ``use_sim
 timer paces the steps at ``rate_factor`` simulated seconds per wall second (0: as fast as possible).
 
 Commands: the body wrench (geometry_msgs/WrenchStamped, N and N m) or, with ``input: thrusters``, one
-std_msgs/Float64 thrust (N) per thruster on ``<prefix><i>/input``, applied as the body wrench
-``vehicle.thrusters.allocation_matrix @ f``. Either way the plant's thruster model (allocation, saturation,
-lag, thruster health) then acts on that wrench, as UUV Simulator's thruster manager and thrusters do.
+std_msgs/Float64 thrust (N) per thruster on ``<prefix><i>/input``. The plant's thruster model acts on a
+wrench as UUV Simulator's thruster manager and thrusters do (allocation, saturation, lag, thruster
+health); thrusts go to the thrusters as they are (each clipped to its limits, then health and lag:
+:meth:`~warp_mppi.sim.Simulator.step_thrusters`), and :attr:`SimNode.command` reports their wrench
+``vehicle.thrusters.allocation_matrix @ f``.
 
 Lockstep (``lockstep_period`` > 0): after every such period of simulated time the simulator waits until a
 command stamped at or after that instant arrives (re-publishing the odometry meanwhile), which makes the
@@ -135,6 +137,8 @@ class SimNode(guard.Warnings, prm.ParameterNode):
         self._wait_wall = 0.0
         n_thr = vehicle.thrusters.count if vehicle.thrusters is not None else 0
         self._thrust = np.zeros(n_thr)
+        self._applied_thrust = np.zeros(n_thr)  # the last finite thrusts, applied to the thrusters directly
+        self._thrust_input = p.input == "thrusters" and p.thrusters
         self._thrust_got: set[int] = set()
 
         self._clock_pub = self.create_publisher(Clock, "/clock", RELIABLE) if p.publish_clock else None
@@ -202,7 +206,11 @@ class SimNode(guard.Warnings, prm.ParameterNode):
                 self._rebase(wall, MAX_CATCH_UP)
         for _ in range(n):
             try:
-                self.state = self.sim.step(self._current_command(), self._tick_s)[0]
+                u = self._current_command()
+                if self._thrust_input and self._command_ns is not None and u is self._command:
+                    self.state = self.sim.step_thrusters(self._applied_thrust, self._tick_s)[0]  # as they came
+                else:
+                    self.state = self.sim.step(u, self._tick_s)[0]
             except PhysicsError as exc:
                 self.failure = str(exc)
                 self._warn(f"{exc}; the simulation stops here (restart the node)", "physics")
@@ -289,7 +297,8 @@ class SimNode(guard.Warnings, prm.ParameterNode):
         if not np.isfinite(self._thrust).all():
             self._accept(self._thrust.copy())
             return
-        self._accept(self.vehicle.thrusters.allocation_matrix @ self._thrust)
+        if self._accept(self.vehicle.thrusters.allocation_matrix @ self._thrust):
+            self._applied_thrust = self._thrust.copy()
         self._thrust_got.add(i)
         if self._waiting and len(self._thrust_got) == len(self._thrust):
             self._end_wait()
