@@ -68,6 +68,18 @@ def sample_noise(seed: int, sample: int, step: int, horizon: int, std: wp.spatia
     return wp.cw_mul(z, std)
 
 
+@wp.func
+def sample_noise_part(seed: int, sample: int, step: int, horizon: int, std: wp.spatial_vector, count: int):
+    """:func:`sample_noise` with only the first ``count`` (<= 6) normals drawn, the others 0 (the
+    thruster space's last slot, past the vehicle's thrusters)."""
+    rng = wp.rand_init(seed, sample * horizon + step)
+    z = wp.spatial_vector()
+    for i in range(6):
+        if i < count:
+            z[i] = centered_normal_quantile((wp.randf(rng) - 0.5) + 2.9802322e-8)
+    return wp.cw_mul(z, std)
+
+
 @wp.kernel
 def normal_quantile_kernel(q: wp.array(dtype=float), out: wp.array(dtype=float)):
     i = wp.tid()
@@ -251,16 +263,18 @@ def rollout_kernel(args: RolloutInputs, sample_offset: int):
             e2 = u
             w1 = u
             w2 = u
-            ep = sample_noise(s, k, t * slots, horizon * slots, args.action_std[e, 0])
+            last = args.thrusters.count - 6 * (slots - 1)  # thrusters in the last slot
+            ep = sample_noise_part(s, k, t * slots, horizon * slots, args.action_std[e, 0], wp.where(slots > 1, 6, last))
             args.noise[e, t * slots, k] = ep
             u = args.plan[e, t * slots]
             if slots > 1:
-                e1 = sample_noise(s, k, t * slots + 1, horizon * slots, args.action_std[e, 1])
+                e1 = sample_noise_part(s, k, t * slots + 1, horizon * slots, args.action_std[e, 1],
+                                       wp.where(slots > 2, 6, last))  # fmt: skip
                 args.noise[e, t * slots + 1, k] = e1
                 u1 = args.plan[e, t * slots + 1]
                 w1 = args.action_weight[e, 1]
             if slots > 2:
-                e2 = sample_noise(s, k, t * slots + 2, horizon * slots, args.action_std[e, 2])
+                e2 = sample_noise_part(s, k, t * slots + 2, horizon * slots, args.action_std[e, 2], last)
                 args.noise[e, t * slots + 2, k] = e2
                 u2 = args.plan[e, t * slots + 2]
                 w2 = args.action_weight[e, 2]

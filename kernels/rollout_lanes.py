@@ -37,7 +37,7 @@ import warp as wp
 
 from .costs import obstacle_distance, sphere_center, terminal_cost
 from .dynamics import corrected_model, current_flag, model_current, state_position, state_quat, vec13
-from .rollout import ESCAPE_STEP, RolloutInputs, sample_noise, sample_step, thruster_step
+from .rollout import ESCAPE_STEP, RolloutInputs, sample_noise, sample_noise_part, sample_step, thruster_step
 from .thrusters import thruster_columns
 
 LANES = 16  # samples per thread: a multiple of the vector width (8 floats in ymm, 16 in zmm)
@@ -56,20 +56,21 @@ def groups(samples: int, lanes: int = LANES) -> int:
     return (samples + lanes - 1) // lanes
 
 
-def rollout_lanes_kernel(method: int, diagonal: int, damping_diagonal: int, has_current: int, slots: int = 0) -> wp.Kernel:
+def rollout_lanes_kernel(method: int, diagonal: int, damping_diagonal: int, has_current: int,
+                         thrusters: int = 0) -> wp.Kernel:  # fmt: skip
     """The lanes rollout kernel for integrator ``method``, a model with these ``diagonal`` and
     ``damping_diagonal`` flags, the environments whose current_flag is ``has_current`` and the action
-    space of ``slots`` (0: the wrench; S: S six-vectors of thruster commands per step,
-    kernels/thrusters.py), built on first use."""
-    key = (int(method), int(diagonal != 0), int(damping_diagonal != 0), int(has_current != 0), int(slots))
+    space (``thrusters`` 0: the wrench; n: one command per thruster of n, kernels/thrusters.py), built
+    on first use."""
+    key = (int(method), int(diagonal != 0), int(damping_diagonal != 0), int(has_current != 0), int(thrusters))
     if key not in _kernels:
-        _kernels[key] = make_kernel(*key[:4], slots=key[4])
+        _kernels[key] = make_kernel(*key[:4], thrusters=key[4])
     return _kernels[key]
 
 
 def make_kernel(
     method: int, diagonal: int, damping_diagonal: int, has_current: int, lanes: int = LANES, extra_cpu_flags: str = "",
-    slots: int = 0,
+    thrusters: int = 0,
 ):
     """A new lanes kernel in a Warp module of its own; ``extra_cpu_flags`` are appended to Warp's CPU
     compiler flags (tests/test_lanes.py asks for LLVM's vectoriser remarks).
@@ -79,12 +80,15 @@ def make_kernel(
     handles group g = i + group_offset of the E ceil(K / lanes) groups, environment e = g // ceil(K / lanes),
     samples k = lanes (g - e ceil(K / lanes)) + l, l < lanes, k < K, if current_flag(current[e]) is
     ``has_current`` (nothing otherwise). ``model`` and the samplings must have the flags and integrator
-    the kernel was made for, and ``args.slots`` must be ``slots`` (the thruster space's lanes call
-    :func:`~kernels.rollout.thruster_step` in place of sample_step).
+    the kernel was made for, and in the thruster space (``thrusters`` n > 0) ``args.thrusters`` must have
+    n thrusters and ``args.slots`` be ceil(n / 6) (its lanes call :func:`~kernels.rollout.thruster_step`
+    in place of sample_step).
     """
     LANES = lanes  # noqa: N806 (a constant of the kernel)
-    SLOTS = int(slots)  # noqa: N806
+    SLOTS = -(-int(thrusters) // 6)  # noqa: N806
     PER_STEP = max(SLOTS, 1)  # noqa: N806
+    LAST = int(thrusters) - 6 * (SLOTS - 1)  # noqa: N806 (thrusters in the last slot)
+    COUNTS = [6 if j < SLOTS - 1 else LAST for j in range(3)]  # noqa: N806 (normals drawn per slot)
     lane_states = wp.types.matrix(shape=(13, LANES), dtype=float)
     lane_actions = wp.types.matrix(shape=(6, LANES), dtype=float)
     lane_points = wp.types.matrix(shape=(3, LANES), dtype=float)
@@ -179,13 +183,15 @@ def make_kernel(
                     w2 = args.action_weight[e, 2]
                     std2 = args.action_std[e, 2]
                 for l in range(LANES):
-                    ep0 = sample_noise(s, base + l, t * PER_STEP, horizon * PER_STEP, std0)
+                    ep0 = sample_noise_part(s, base + l, t * PER_STEP, horizon * PER_STEP, std0, wp.static(COUNTS[0]))
                     ep1 = zero
                     ep2 = zero
                     if wp.static(SLOTS > 1):
-                        ep1 = sample_noise(s, base + l, t * PER_STEP + 1, horizon * PER_STEP, std1)
+                        ep1 = sample_noise_part(s, base + l, t * PER_STEP + 1, horizon * PER_STEP, std1,
+                                                wp.static(COUNTS[1]))  # fmt: skip
                     if wp.static(SLOTS > 2):
-                        ep2 = sample_noise(s, base + l, t * PER_STEP + 2, horizon * PER_STEP, std2)
+                        ep2 = sample_noise_part(s, base + l, t * PER_STEP + 2, horizon * PER_STEP, std2,
+                                                wp.static(COUNTS[2]))  # fmt: skip
                     xl = vec13(
                         X[0, l], X[1, l], X[2, l], X[3, l], X[4, l], X[5, l], X[6, l],
                         X[7, l], X[8, l], X[9, l], X[10, l], X[11, l], X[12, l],

@@ -719,7 +719,8 @@ class _MPPIBase:
         self._lanes = not dev.is_cuda and cfg.cpu_rollout == "lanes"
         self._lanes_key = (method, self._model.diagonal, self._model.damping_diagonal)
         if self._lanes:  # one per current_flag
-            self._lanes_kernels = [rollout_lanes.rollout_lanes_kernel(*self._lanes_key, f, self._slots) for f in (0, 1)]
+            n_space = self.thruster_count if self._slots else 0
+            self._lanes_kernels = [rollout_lanes.rollout_lanes_kernel(*self._lanes_key, f, n_space) for f in (0, 1)]
         units = E * rollout_lanes.groups(K) if self._lanes else E * K
         threads = cfg.threads if cfg.threads is not None else max(1, min(os.cpu_count() or 1, E * K // 500, 8))
         bounds = np.linspace(0, units, (1 if dev.is_cuda else min(threads, units)) + 1).astype(int)
