@@ -226,3 +226,44 @@ def test_cuda_run_batch_matches_runs_alone():
         alone = run(sc, make_controller(name, sc, config=cfg), controller_name=name, device=CUDA)
         np.testing.assert_allclose(got.states, alone.states, atol=1e-4)
         assert got.metrics["collisions"] == alone.metrics["collisions"]
+
+
+# -- the thruster action space ---------------------------------------------------------------------------
+
+
+def test_cuda_thruster_space_matches_the_cpu_and_takes_health_in_the_graph():
+    """The BlueROV2 Heavy's 8 thrusters (two six-vector slots) on CUDA: the same noise and costs as the
+    CPU lanes kernel (fast math: to 1e-3), a told health reaching the captured graph (no new capture),
+    and the thrust command within each thruster's limits."""
+    from warp_mppi import load
+
+    v = load("bluerov2-heavy", variant="controller")
+    goal = make_goal([1.0, 0.3, -50.0])
+    x = START.copy()
+    x[7] = 0.1
+    cfg = MPPIConfig(samples=1024, horizon=15, action_space="thrusters")
+    gpu, cpu = MPPIController(cfg.replace(device=CUDA), v, goal), MPPIController(cfg, v, goal)
+    for ctl in (gpu, cpu):
+        ctl.command(x)
+    np.testing.assert_allclose(gpu.noise, cpu.noise, rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(gpu.costs, cpu.costs, rtol=1e-3)
+    before = gpu.costs.copy()
+    health = np.ones(8)
+    health[[1, 6]] = 0.0
+    for ctl in (gpu, cpu):
+        ctl.set_thruster_health(health)
+        ctl.command(x)
+    np.testing.assert_allclose(gpu.costs, cpu.costs, rtol=1e-3)
+    assert not np.allclose(gpu.costs, before, rtol=1e-3)
+    f = gpu.thruster_command
+    assert np.all(f <= v.thrusters.max_thrust) and np.all(f >= v.thrusters.min_thrust)
+    np.testing.assert_array_equal(gpu.thruster_health, health)
+
+
+def test_cuda_thruster_space_run_batch_matches_runs_alone():
+    sc = get_scenario("forward", vehicle="bluerov2-heavy", duration=3.0, thruster_faults=((1.0, 2, 0.0),))
+    cfg = MPPIConfig(samples=512, horizon=15, action_space="thrusters", estimate_thruster_health=True, device=CUDA)
+    alone = run(sc, make_controller("mppi", sc, config=cfg), device=CUDA)
+    both = run_batch([sc, sc], configs=cfg, device=CUDA)
+    for r in both:
+        np.testing.assert_allclose(r.states, alone.states, atol=1e-4)

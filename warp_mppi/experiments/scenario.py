@@ -151,11 +151,12 @@ class Scenario:
                 raise ValueError(f"thruster_health must lie in [0, 1], got {h.tolist()}")
             set_("thruster_health", tuple(h))
         set_("thruster_faults", _check_faults(self.thruster_faults, plant, duration))
+        set_("_thruster_count", plant.thrusters.count if plant.thrusters is not None else 0)  # for health_at
 
     def health_at(self, time: float) -> np.ndarray:
         """(n,) the plant's thruster health at ``time`` (s): ``thruster_health`` (or all 1) with the
         ``thruster_faults`` of times <= ``time`` applied in order."""
-        n = self.plant_vehicle().thrusters.count
+        n = self._thruster_count
         h = np.array(self.thruster_health if self.thruster_health is not None else (1.0,) * n)
         for t, i, value in self.thruster_faults:
             if t <= time + 1e-9:
