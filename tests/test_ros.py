@@ -512,26 +512,29 @@ def test_obstacles_from_the_simulator_and_from_a_file(context, tmp_path):
 
 
 def test_thruster_space_node_sends_its_planned_thrusts_and_takes_health_on_a_topic(context):
-    ctl = controller_node(context, samples=200, horizon=10, seed=2, odometry_timeout=100.0, action_space="thrusters")
+    # the BlueROV2 Heavy (8 thrusters, two six-vector slots); the feeder listens to thrusters 0-5
+    ctl = controller_node(context, samples=200, horizon=10, seed=2, odometry_timeout=100.0, action_space="thrusters",
+                          vehicle="bluerov2-heavy", goal=[1.0, 0.0, -50.0])  # fmt: skip
     feed = Feeder(context, ctl)
     health = feed.node.create_publisher(Float64MultiArray, ctl.params.thruster_health_topic, 10)
     spin_until(context, lambda: health.get_subscription_count() > 0, "discovery of the health topic")
-    health.publish(Float64MultiArray(data=[1.0, 1.0, 0.0, 1.0, 0.5, 1.0]))
+    told = [1.0, 1.0, 0.0, 1.0, 0.5, 1.0, 1.0, 0.0]
+    health.publish(Float64MultiArray(data=told))
     feed.flush()
-    np.testing.assert_array_equal(ctl.controller.thruster_health, [1.0, 1.0, 0.0, 1.0, 0.5, 1.0])
+    np.testing.assert_array_equal(ctl.controller.thruster_health, told)
     refused = ctl.refused_messages
-    health.publish(Float64MultiArray(data=[1.0] * 5))  # one per thruster, or refused
-    health.publish(Float64MultiArray(data=[1.0] * 5 + [1.5]))
+    health.publish(Float64MultiArray(data=[1.0] * 6))  # one per thruster, or refused
+    health.publish(Float64MultiArray(data=[1.0] * 7 + [1.5]))
     feed.flush()
     assert ctl.refused_messages == refused + 2 and ctl.controller.thruster_health[2] == 0.0
     x = START.copy()
-    x[7] = 0.2
+    x[7] = 0.05
     feed.tick(100_000_000, x)
     spin_until(context, lambda: min(map(len, feed.thrusts.values())) > 0 and feed.status, "thrusts and status")
-    np.testing.assert_allclose([feed.thrusts[i][-1] for i in range(6)], ctl.controller.thruster_command, atol=1e-9)
+    np.testing.assert_allclose([feed.thrusts[i][-1] for i in range(6)], ctl.controller.thruster_command[:6], atol=1e-9)
     status = dict(zip(msgs.STATUS_FIELDS, feed.status[-1]))
-    assert [status[f"thruster_health_{i}"] for i in range(6)] == [1.0, 1.0, 0.0, 1.0, 0.5, 1.0]
-    assert np.isnan(status["thruster_health_6"])
+    assert [status[f"thruster_health_{i}"] for i in range(8)] == told
+    assert np.isnan(status["thruster_health_8"])
 
 
 def test_sim_thruster_input_goes_to_the_thrusters_as_it_is(context):
