@@ -23,7 +23,6 @@ class ThrusterSpace:
 
     count: int
     allocation: wp.array2d(dtype=float)  # B (6, count): body wrench (N, N m) = B thrusts (N)
-    allocation_pinv: wp.array2d(dtype=float)  # pinv(B) (count, 6)
     max_thrust: wp.array(dtype=float)  # N, > 0
     min_thrust: wp.array(dtype=float)  # N, <= 0
 
@@ -90,12 +89,15 @@ def emit_thrusts(
 def thruster_hold_kernel(
     thr: ThrusterSpace,
     hold: wp.array(dtype=wp.spatial_vector),
+    hold_pinv: wp.array3d(dtype=float),
     action_scale: wp.spatial_vector,
     slots: int,
     hold_thrusts: wp.array2d(dtype=wp.spatial_vector),
 ):
-    """hold_thrusts[e, s]: the normalised thruster commands pinv(B) w of the holding wrench
-    w = hold[e] * action_scale (kernels/estimate.py), each clipped to [-1, 1] (launch with dim = E)."""
+    """hold_thrusts[e, s]: the normalised thruster commands P_e w of the holding wrench
+    w = hold[e] * action_scale (kernels/estimate.py), each clipped to [-1, 1], with P_e =
+    ``hold_pinv[e]`` (n, 6) the pseudo-inverse of B diag(h_e), so that the hold leans on the healthy
+    thrusters (launch with dim = E)."""
     e = wp.tid()
     w = wp.cw_mul(hold[e], action_scale)
     for s in range(slots):
@@ -105,6 +107,6 @@ def thruster_hold_kernel(
             if i < thr.count:
                 f = float(0.0)
                 for r in range(6):
-                    f += thr.allocation_pinv[i, r] * w[r]
+                    f += hold_pinv[e, i, r] * w[r]
                 a[j] = wp.clamp(f / wp.where(f > 0.0, thr.max_thrust[i], -thr.min_thrust[i]), -1.0, 1.0)
         hold_thrusts[e, s] = a

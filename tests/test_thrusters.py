@@ -381,3 +381,18 @@ def test_thruster_space_run_sends_its_thrusts_and_records_them(tmp_path):
     batch = run_batch([sc, sc.replace(thruster_faults=((1.0, 0, 0.0),))], configs=cfg)
     np.testing.assert_allclose(batch[0].states, single.states, atol=1e-5)  # the batch is the single run
     assert not np.allclose(batch[1].states, single.states, atol=1e-5)
+
+
+def test_thruster_space_hover_tail_leans_on_the_healthy_thrusters():
+    """The step appended after the shift (tail "hover") is the holding wrench allocated over the
+    thrusters by the pseudo-inverse of B diag(h): a dead thruster gets nothing, the others hold."""
+    health = np.ones(8)
+    health[1] = 0.0
+    ctl = thruster_controller(health, samples=16, horizon=4, smoothing=None, control_cost=False)
+    ctl.set_disturbance([0.0, 10.0, 4.0, 0.0, 0.0, 0.0])  # world force (N); the hold pushes against it
+    x0 = np.r_[0.0, 0.0, -50.0, 0.0, 0.0, 0.0, 1.0, np.zeros(6)]
+    ctl.command(x0)
+    tail = ctl.plan[-1]  # thrusts (N) of the appended step
+    thr = ctl.vehicle.thrusters
+    assert abs(tail[1]) < 1e-6
+    np.testing.assert_allclose(thr.allocation_matrix @ (health * tail), [0.0, -10.0, -4.0, 0.0, 0.0, 0.0], atol=1e-3)

@@ -191,7 +191,7 @@ def _run(argv, program: bool = False) -> int:
             device=args.device, samples=args.samples, horizon=args.horizon, duration=args.duration, seed=args.seed,
             record=args.record, rollouts=args.rollouts, force=args.force,
             config_changes={"cpu_rollout": args.cpu_rollout}, scenario_changes=mission,
-            progress=_progress if sys.stderr.isatty() else None,
+            progress=_progress if sys.stderr.isatty() else None, action_space=args.action_space,
         )  # fmt: skip
         results.append(result)
     print(summary_line(result))

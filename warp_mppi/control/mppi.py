@@ -681,6 +681,12 @@ class _MPPIBase:
             self._health_host = (wp.ones((E, max(n_thr, 1)), dtype=float, device="cpu", pinned=True) if dev.is_cuda
                                  else self._health)  # fmt: skip
             self._health_view = self._health_host.numpy()
+            # the pseudo-inverse of B diag(h) of each environment, for the tail "hover" (kernels/thrusters.py)
+            pinv = np.linalg.pinv(thr.allocation_matrix) if self._slots else np.zeros((1, 6))
+            self._hold_pinv = wp.array(np.tile(pinv, (E, 1, 1)).astype(np.float32), dtype=float)
+            self._hold_pinv_host = (wp.empty_like(self._hold_pinv, device="cpu", pinned=True) if dev.is_cuda
+                                    else self._hold_pinv)  # fmt: skip
+            self._hold_pinv_view = self._hold_pinv_host.numpy()
             self._hold_thrusts = wp.zeros((E, S), dtype=wp.spatial_vector)
             self._seed = wp.zeros(E, dtype=int)
             self._current = _Rows(E, wp.vec3, 3, dev)
@@ -771,8 +777,6 @@ class _MPPIBase:
         space.count = thr.count if thr is not None and self._slots else 0
         space.allocation = wp.array((thr.allocation_matrix if space.count else np.zeros((6, 1))).astype(np.float32),
                                     dtype=float)  # fmt: skip
-        space.allocation_pinv = wp.array((thr.allocation_pinv if space.count else np.zeros((1, 6))).astype(np.float32),
-                                         dtype=float)  # fmt: skip
         space.max_thrust = wp.array((thr.max_thrust if space.count else np.ones(1)).astype(np.float32), dtype=float)
         space.min_thrust = wp.array((thr.min_thrust if space.count else -np.ones(1)).astype(np.float32), dtype=float)
         return space
@@ -788,9 +792,14 @@ class _MPPIBase:
             bad = np.argwhere((h < 0.0) | (h > 1.0))[0]
             raise ValueError(f"health must lie in [0, 1] (1 healthy, 0 failed); thruster {int(bad[1])} is {h[tuple(bad)]:g}")
         self._health_view[rows, : self.thruster_count] = h
+        if self._slots:
+            b = self.vehicle.thrusters.allocation_matrix
+            for r, e in enumerate(rows):
+                self._hold_pinv_view[e] = np.linalg.pinv(b * h[r])
         if self.device.is_cuda:
             with _LOCK:  # never during a graph capture
                 wp.copy(self._health, self._health_host)
+                wp.copy(self._hold_pinv, self._hold_pinv_host)
 
     def _estimate_health(self, rows: Sequence[int], states: np.ndarray) -> None:
         """With ``estimate_thruster_health``: update the estimate of ``rows`` from their measured
@@ -948,7 +957,7 @@ class _MPPIBase:
         S = self._per_step
         if self._slots:  # the holding wrench as thruster commands, for the tail "hover"
             out.append(wp.launch(thrusters.thruster_hold_kernel, dim=E,
-                                 inputs=[self._space, self._hold, self._action_scale, self._slots],
+                                 inputs=[self._space, self._hold, self._hold_pinv, self._action_scale, self._slots],
                                  outputs=[self._hold_thrusts], device=dev, record_cmd=record))  # fmt: skip
         if dev.is_cuda and not self._slots:  # one block per environment: the command, the shift and the next seed
             out.append(wp.launch(reduce.smooth_commit_block_kernel, dim=E * (T + 1), block_dim=T + 1,
