@@ -119,8 +119,8 @@ def test_robustness_short(tmp_path, monkeypatch, capsys):
     args = [*SHORT, "--seeds", "2", "--out", str(tmp_path)]
     assert run_script("robustness.py", args, monkeypatch) == 0
     rows = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| ") and "---" not in line]
-    assert len(rows) == 1 + 5 * 3  # 5 conditions (mismatch among them) x 3 controllers
-    assert len(list(tmp_path.glob("robust_*.json"))) == 5 * 3 * 2
+    assert len(rows) == 1 + 6 * 3  # 6 conditions (mismatch and thruster-midrun among them) x 3 controllers
+    assert len(list(tmp_path.glob("robust_*.json"))) == 6 * 3 * 2
 
 
 # -- scenario files --------------------------------------------------------------------------------
