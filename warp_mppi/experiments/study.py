@@ -27,7 +27,7 @@ import numpy as np
 import warp as wp
 
 from .. import files, vehicles
-from ..control.mppi import MAX_HORIZON, MAX_SAMPLES, PRESETS
+from ..control.mppi import ACTION_SPACES, MAX_HORIZON, MAX_SAMPLES, PRESETS
 from ..devices import init_warp, quiet_warp
 from ..record import RecordingError, stalled
 from ..sim import PhysicsError
@@ -191,6 +191,8 @@ def add_common_arguments(p: argparse.ArgumentParser, *, record: bool = True) -> 
     p.add_argument("--samples", type=samples_int, default=2000, help="MPPI samples K (default 2000)")
     p.add_argument("--horizon", type=horizon_int, default=25, help="MPPI horizon T (default 25)")
     p.add_argument("--preset", default="default", choices=PRESETS, help="MPPI settings: default or paper")
+    p.add_argument("--action-space", default="wrench", choices=ACTION_SPACES,
+                   help="what MPPI samples: the body wrench (default) or one command per thruster")  # fmt: skip
     p.add_argument("--vehicle", default=None, help="built-in vehicle name or vehicle YAML file (default: scenario's)")
     p.add_argument("--config", metavar="FILE", default=None,
                    help="MPPI configuration file (YAML/JSON of MPPIConfig fields, e.g. the best.yaml of warp-mppi "
@@ -338,6 +340,7 @@ def case_arguments(args, case: dict) -> dict:
         vehicle=kw.pop("vehicle", args.vehicle),
         preset=kw.pop("preset", args.preset),
         config_file=kw.pop("config_file", getattr(args, "config", None)),
+        action_space=kw.pop("action_space", getattr(args, "action_space", "wrench")),
         **kw,
     )
 
@@ -461,8 +464,10 @@ def run_study(args, cases: Iterable[dict], *, stem: Callable[[dict], str],
     for case in cases:
         kw = case_arguments(args, case)
         noise = kw.pop("state_noise", None)
+        tell = bool(kw.pop("tell_thruster_health", False))
         scenario, config = prepare_case(**kw)
-        built.append(Case(scenario, kw["controller"], config, None if noise is None else tuple(noise), kw["seed"]))
+        built.append(Case(scenario, kw["controller"], config, None if noise is None else tuple(noise), kw["seed"],
+                          tell_thruster_health=tell))  # fmt: skip
     results = []
     with counted_warnings(results):
         if args.ray:
