@@ -40,7 +40,7 @@ def test_a_configuration_file_gives_the_config_it_names(tmp_path):
                       noise_correlation=0.5, samples=64)  # fmt: skip
     assert got == want
     assert got.terminal_weights == (100.0, 100.0, 100.0, 200.0) + (0.0,) * 6  # derived from the file's Q
-    f.write_text("dt: 5\ndisturbance_time_constant: 10\nadaptation_time_constant: 10\n")  # valid together only
+    f.write_text("dt: 5\ndisturbance_time_constant: 10\nadaptation_time_constant: 10\nhealth_time_constant: 10\n")  # valid together only
     assert MPPIConfig.from_file(f).dt == 5.0
     j = tmp_path / "best.json"
     j.write_text(json.dumps({"smoothing": None, "horizon": 12}))
