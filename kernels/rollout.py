@@ -346,52 +346,35 @@ def plan_rollout_kernel(
     current: wp.array(dtype=wp.vec3),
     disturbance: wp.array(dtype=wp.spatial_vector),
     correction: wp.array(dtype=ModelCorrection),
-    env_offset: int,
-    states: wp.array2d(dtype=vec13),
-):
-    """The noise-free plan of environment e = thread + ``env_offset`` integrated from x0[e]:
-    states[e, 0..T] (launch with dim = E and offset 0 for all, or dim = 1 for environment e)."""
-    e = wp.tid() + env_offset
-    sp = sampling[e]
-    x = x0[e]
-    c = model_current(current[e], correction[e])
-    has_c = current_flag(c)
-    m = corrected_model(model, correction[e])
-    states[e, 0] = x
-    for t in range(plan.shape[1]):
-        tau = wp.cw_mul(clip_action(plan[e, t]), sp.action_scale)
-        x = integrate(m, x, tau, c, disturbance[e], sp.dt, sp.method, has_c)
-        states[e, t + 1] = x
-
-
-@wp.kernel
-def plan_rollout_thrusters_kernel(
-    model: VehicleModel,
-    sampling: wp.array(dtype=Sampling),
-    x0: wp.array(dtype=vec13),
-    plan: wp.array2d(dtype=wp.spatial_vector),
-    current: wp.array(dtype=wp.vec3),
-    disturbance: wp.array(dtype=wp.spatial_vector),
-    correction: wp.array(dtype=ModelCorrection),
     thrusters: ThrusterSpace,
     health: wp.array2d(dtype=float),
     slots: int,
     env_offset: int,
     states: wp.array2d(dtype=vec13),
 ):
-    """:func:`plan_rollout_kernel` of a thruster-space plan (``slots`` six-vectors per step)."""
+    """The noise-free plan of environment e = thread + ``env_offset`` integrated from x0[e]:
+    states[e, 0..T] (launch with dim = E and offset 0 for all, or dim = 1 for environment e). A
+    wrench-space plan (``slots`` 0) is one normalised wrench per step; a thruster-space plan is
+    ``slots`` six-vectors of thruster commands per step, mapped with ``health`` (kernels/thrusters.py)."""
     e = wp.tid() + env_offset
     sp = sampling[e]
     x = x0[e]
     c = model_current(current[e], correction[e])
     has_c = current_flag(c)
     m = corrected_model(model, correction[e])
-    forward = thruster_columns(thrusters, health, e, True)
-    reverse = thruster_columns(thrusters, health, e, False)
+    per_step = wp.max(slots, 1)
+    forward = thruster_matrix()
+    reverse = thruster_matrix()
+    if slots > 0:
+        forward = thruster_columns(thrusters, health, e, True)
+        reverse = thruster_columns(thrusters, health, e, False)
     states[e, 0] = x
-    for t in range(plan.shape[1] // slots):
+    for t in range(plan.shape[1] // per_step):
         tau = wp.spatial_vector()
-        for j in range(slots):
-            tau = tau + slot_wrench(forward, reverse, plan[e, t * slots + j], j)
+        if slots == 0:
+            tau = wp.cw_mul(clip_action(plan[e, t]), sp.action_scale)
+        else:
+            for j in range(slots):
+                tau = tau + slot_wrench(forward, reverse, plan[e, t * slots + j], j)
         x = integrate(m, x, tau, c, disturbance[e], sp.dt, sp.method, has_c)
         states[e, t + 1] = x

@@ -1186,15 +1186,10 @@ class _MPPIBase:
     @_locked  # CUDA: never during another controller's graph capture
     def _predict_rows(self, envs: Sequence[int], states: np.ndarray, first: int, count: int) -> np.ndarray:
         self._predict_x0.write(envs, states)
-        common = [self._model, self._sampling, self._predict_x0.array, self._plan, self._current.array,
-                  self._disturbance.array, self._correction]  # fmt: skip
-        if self._slots:
-            wp.launch(rollout.plan_rollout_thrusters_kernel, dim=count,
-                      inputs=[*common, self._space, self._health, self._slots, first], outputs=[self._predicted],
-                      device=self.device)  # fmt: skip
-        else:
-            wp.launch(rollout.plan_rollout_kernel, dim=count, inputs=[*common, first], outputs=[self._predicted],
-                      device=self.device)  # fmt: skip
+        wp.launch(rollout.plan_rollout_kernel, dim=count,
+                  inputs=[self._model, self._sampling, self._predict_x0.array, self._plan, self._current.array,
+                          self._disturbance.array, self._correction, self._space, self._health, self._slots, first],
+                  outputs=[self._predicted], device=self.device)  # fmt: skip
         return self._predicted.numpy()[first : first + count].astype(np.float64)
 
     def _model_corrections(self) -> np.ndarray:
