@@ -283,6 +283,19 @@ def test_step_thrusters_applies_each_thrust_clipped_with_health():
 # -- thruster health estimated online -------------------------------------------------------------------
 
 
+def health_rig(seed: int):
+    """(rng, plant, estimator): a BlueROV2 Heavy plant at rest 50 m down and a health estimator of
+    one environment at 0.1 s (RK2)."""
+    from warp_mppi.control.health import ThrusterHealthEstimator
+
+    plant = Simulator(load("bluerov2-heavy"), physics_dt=0.01)
+    x0 = np.zeros(13)
+    x0[2], x0[6] = -50.0, 1.0
+    plant.reset(x0)
+    est = ThrusterHealthEstimator(load("bluerov2-heavy", variant="controller"), 1, 0.1, "rk2")
+    return np.random.default_rng(seed), plant, est
+
+
 def excite(sim, est, steps, rng, *, noise=None, idle=()):
     """Drive the plant with varying thrusts (20-60 % of each range, random signs; ``idle`` thrusters at
     0) and feed the estimator the measurements; returns the estimates after each step."""
@@ -300,14 +313,7 @@ def excite(sim, est, steps, rng, *, noise=None, idle=()):
 
 @pytest.mark.parametrize("noise", [None, (0.05,) * 3 + (0.005,) * 4 + (0.02,) * 6])  # the robustness suite's
 def test_health_estimate_finds_a_failed_thruster_and_clears_the_healthy_ones(noise):
-    from warp_mppi.control.health import ThrusterHealthEstimator
-
-    rng = np.random.default_rng(3)
-    plant = Simulator(load("bluerov2-heavy"), physics_dt=0.01)
-    x0 = np.zeros(13)
-    x0[2], x0[6] = -50.0, 1.0
-    plant.reset(x0)
-    est = ThrusterHealthEstimator(load("bluerov2-heavy", variant="controller"), 1, 0.1, "rk2")
+    rng, plant, est = health_rig(3)
     healthy = excite(plant, est, 30, rng, noise=noise)  # 3 s healthy
     assert healthy.min() > 0.8, healthy.min()
     h = np.ones(8)
@@ -321,14 +327,7 @@ def test_health_estimate_finds_a_failed_thruster_and_clears_the_healthy_ones(noi
 
 
 def test_a_thruster_not_commanded_since_it_failed_keeps_its_estimate():
-    from warp_mppi.control.health import ThrusterHealthEstimator
-
-    rng = np.random.default_rng(4)
-    plant = Simulator(load("bluerov2-heavy"), physics_dt=0.01)
-    x0 = np.zeros(13)
-    x0[2], x0[6] = -50.0, 1.0
-    plant.reset(x0)
-    est = ThrusterHealthEstimator(load("bluerov2-heavy", variant="controller"), 1, 0.1, "rk2")
+    rng, plant, est = health_rig(4)
     excite(plant, est, 20, rng)
     h = np.ones(8)
     h[2] = 0.0
