@@ -3,7 +3,7 @@ the collision test of the vehicle's body (a set of spheres in the body frame).""
 
 import warp as wp
 
-from .dynamics import state_position, state_quat, state_twist, vec13
+from .dynamics import VehicleModel, state_position, state_quat, state_twist, vec13
 
 wp.set_module_options({"enable_backward": False})
 
@@ -31,6 +31,9 @@ class CostWeights:
     terminal_position: wp.vec3
     terminal_angle: float
     terminal_twist: wp.spatial_vector
+    stage_tilt: float  # weight of |up(q) - up(q_goal)|^2, the tilt from the goal's, in the stage cost
+    braking_force: wp.vec3  # per body axis (N): the force :func:`stopping_point` brakes with
+    braking: float  # 1: the terminal pose error is taken at :func:`stopping_point`; 0: at the state
 
 
 @wp.func
@@ -53,13 +56,68 @@ def weighted_error(x: vec13, goal: vec13, w_pos: wp.vec3, w_ang: float, w_twist:
 
 
 @wp.func
-def stage_cost(x: vec13, goal: vec13, w: CostWeights):
-    return weighted_error(x, goal, w.stage_position, w.stage_angle, w.stage_twist)
+def body_up(q: wp.quat):
+    """The body's z axis in the world frame, R(q) e_z, of a unit quaternion."""
+    return wp.vec3(2.0 * (q[0] * q[2] + q[1] * q[3]), 2.0 * (q[1] * q[2] - q[0] * q[3]), 1.0 - 2.0 * (q[0] * q[0] + q[1] * q[1]))
 
 
 @wp.func
-def terminal_cost(x: vec13, goal: vec13, w: CostWeights):
-    return weighted_error(x, goal, w.terminal_position, w.terminal_angle, w.terminal_twist)
+def stage_cost(x: vec13, goal: vec13, w: CostWeights):
+    """The weighted stage error plus ``w.stage_tilt`` |up(q) - up(q_g)|^2 = (2 sin(tilt / 2))^2, the
+    tilt (roll and pitch) away from the goal's, whatever the heading: the geodesic angle alone hardly
+    sees a roll while a large yaw error remains."""
+    d = body_up(state_quat(x)) - body_up(state_quat(goal))
+    return weighted_error(x, goal, w.stage_position, w.stage_angle, w.stage_twist) + w.stage_tilt * wp.dot(d, d)
+
+
+@wp.func
+def braking_distance(v: float, mass: float, force: float, d_lin: float, d_quad: float):
+    """Distance (m, signed like ``v``) that one body axis moving at ``v`` (m/s) covers while it brakes
+    with ``force`` (N) against its mass (kg, rigid body plus added) and its drag d_lin |u| + d_quad u^2:
+
+        s(v) = int_0^|v| mass u du / (force + d_lin u + d_quad u^2),
+
+    by Simpson's rule on [0, |v|] (exact without drag; within 1 % of the integral for the shipped
+    vehicles up to their top speeds)."""
+    a = wp.abs(v)
+    h = 0.5 * a
+    mid = mass * h / (force + d_lin * h + d_quad * h * h)
+    end = mass * a / (force + d_lin * a + d_quad * a * a)
+    return wp.where(v < 0.0, -1.0, 1.0) * a * (4.0 * mid + end) / 6.0
+
+
+@wp.func
+def stopping_point(model: VehicleModel, x: vec13, w: CostWeights):
+    """Where the vehicle in state ``x`` comes to rest if each linear body axis brakes at once with
+    ``w.braking_force`` against the model's drag (:func:`braking_distance`, axes decoupled, attitude
+    held): the position the terminal cost scores with ``w.braking`` = 1, so that a horizon which ends
+    short of the goal, or at it, at a speed the vehicle cannot shed in time costs what it would
+    overshoot by (a cost-to-go the plain terminal position misses when the horizon is shorter than the
+    time to stop)."""
+    nu = state_twist(x)
+    m = model.mass_rb_diag + model.mass_added_diag
+    f = w.braking_force
+    dl = model.damping_linear
+    dq = model.damping_quadratic
+    s = wp.vec3(
+        braking_distance(nu[0], m[0], f[0], dl[0], dq[0]),
+        braking_distance(nu[1], m[1], f[1], dl[1], dq[1]),
+        braking_distance(nu[2], m[2], f[2], dl[2], dq[2]),
+    )
+    return state_position(x) + w.braking * wp.quat_rotate(state_quat(x), s)
+
+
+@wp.func
+def terminal_cost(x: vec13, goal: vec13, w: CostWeights, model: VehicleModel):
+    """phi(x_T): the weighted terminal error, its position term taken at :func:`stopping_point` when
+    ``w.braking`` is 1 (``model``: the rollout's, corrected, model)."""
+    y = x
+    if w.braking != 0.0:
+        p = stopping_point(model, x, w)
+        y[0] = p[0]
+        y[1] = p[1]
+        y[2] = p[2]
+    return weighted_error(y, goal, w.terminal_position, w.terminal_angle, w.terminal_twist)
 
 
 @wp.func

@@ -327,7 +327,7 @@ def rollout_kernel(args: RolloutInputs, sample_offset: int):
         g_end = args.reference[e, horizon - 1]
         if follow != 0:
             g_end = altitude_goal(args.world, g_end, state_position(x), altitude)
-        total += terminal_cost(x, g_end, w)
+        total += terminal_cost(x, g_end, w, model)
         if not wp.isfinite(total):  # overflow: the worst escape cost
             esc = ESCAPE_STEP * float(horizon + 1)
     else:

@@ -300,7 +300,7 @@ def make_kernel(
                     g_end = args.reference[e, horizon - 1]
                     if follow != 0:
                         g_end = altitude_goal(world, g_end, wp.vec3(xl[0], xl[1], xl[2]), altitude)
-                    cost = total[l] + terminal_cost(xl, g_end, w)
+                    cost = total[l] + terminal_cost(xl, g_end, w, model)
                     if not wp.isfinite(cost):  # overflow: the worst escape cost
                         esc[l] = ESCAPE_STEP * float(horizon + 1)
                 args.costs[e, k] = cost

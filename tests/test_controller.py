@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from allocations import count_warp_arrays
 import reference as ref
+import scipy.integrate
 import scipy.signal
 import scipy.special
 import warp as wp
@@ -37,9 +38,26 @@ def quat_angle(q, g):
     return np.arccos(np.clip(2 * d * d - 1, -1, 1))
 
 
+def up(q):
+    """The body z axis in the world frame of quaternion q (xyzw), from the rotation matrix."""
+    return ref.rotation(q)[:, 2]
+
+
+def stopping_point(v, x, force):
+    """Where each linear body axis comes to rest braking with ``force`` against the vehicle's mass and
+    diagonal drag: int_0^|u| m s ds / (F + d_lin s + d_quad s^2), integrated numerically."""
+    m = np.diag(v.mass_matrix)
+    dl, dq = np.diag(v.damping_linear), np.diag(v.damping_quadratic)
+    dist = [np.sign(x[7 + i]) * scipy.integrate.quad(lambda s, i=i: m[i] * s / (force[i] + dl[i] * s + dq[i] * s * s),
+                                                     0.0, abs(x[7 + i]))[0] for i in range(3)]  # fmt: skip
+    return x[:3] + ref.rotation(x[3:7]) @ np.array(dist)
+
+
 def reference_costs(ctl, x0, plan, noise, samples, goals=None):
     """Costs of ``samples`` in float64; ``goals`` (T, 13): the desired state after each step (None:
-    the goal at every step)."""
+    the goal at every step). With the config's ``tilt_weight`` the stage cost adds that times
+    |up(q) - up(q_g)|^2; with ``terminal_braking`` the terminal position error is taken at
+    :func:`stopping_point` (braking with the action limits)."""
     cfg, v = ctl.config, ctl.vehicle
     q, qt = ctl.state_weights, ctl.terminal_weights  # the config's, or resolved for the vehicle
     lim, std = ctl.action_limits, ctl.noise_std
@@ -60,11 +78,15 @@ def reference_costs(ctl, x0, plan, noise, samples, goals=None):
             x = ref.step(v, x, tau, cfg.dt, cfg.integrator)
             e = err(x, t)
             total += e @ (q * e) + cfg.temperature * plan[t] @ (eps / std**2)
+            total += cfg.tilt_weight * np.sum((up(x[3:7]) - up(goals[t][3:7])) ** 2)
             centres = x[:3] + centres_body @ ref.rotation(x[3:7]).T  # the body's spheres
             if np.any(clearance(ctl.obstacles, centres) <= radii):
                 total = np.inf
                 break
         if np.isfinite(total):
+            if cfg.terminal_braking:
+                x = x.copy()
+                x[:3] = stopping_point(v, x, lim[:3])
             e = err(x, cfg.horizon - 1)
             total += e @ (qt * e)
         out.append(total)
@@ -89,6 +111,26 @@ def test_rollout_costs_match_reference(with_obstacles):
     if with_obstacles:
         assert 0 < np.sum(np.isinf(got)) < 64
         assert ctl.info.collided == np.sum(np.isinf(got))
+
+
+def test_braking_terminal_cost_and_tilt_weight_match_reference():
+    """The terminal position taken where the vehicle would stop, and the tilt term, against float64
+    (the kernel's Simpson rule for the braking distance is within 1 % of the integral)."""
+    goal = make_goal([4.0, 1.0, -50.0], (0.0, 0.0, np.sin(0.6), np.cos(0.6)))
+    ctl = MPPIController(MPPIConfig(samples=64, noise_std=0.3, collision_margin=0.1, terminal_braking=True, tilt_weight=500.0),
+                         rexrov2("controller"), goal)  # fmt: skip
+    x0 = START.copy()
+    x0[3:7] = [np.sin(0.1), 0.0, 0.0, np.cos(0.1)]  # rolled 0.2 rad
+    x0[7:13] = [1.2, -0.4, 0.3, 0.05, -0.1, 0.2]  # fast, so that the braking distance matters
+    ctl.command(x0)
+    plan = ctl.plan / ctl.action_limits
+    ctl.command(x0)
+    want = reference_costs(ctl, x0, plan, ctl.noise, range(16))
+    np.testing.assert_allclose(ctl.costs[:16], want, rtol=2e-3)
+    plain = MPPIController(MPPIConfig(samples=64, noise_std=0.3), rexrov2("controller"), goal)
+    plain.command(x0)
+    plain.command(x0)
+    assert np.max(np.abs(plain.costs[:16] / want - 1.0)) > 0.01  # the terms change the costs (by 1-3 % here)
 
 
 def test_angle_error_has_no_nan_for_nearly_equal_quaternions():

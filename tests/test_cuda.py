@@ -252,6 +252,23 @@ def test_cuda_seafloor_altitude_and_mesh_grid_match_the_cpu():
         assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= gpu.action_limits)
 
 
+def test_cuda_braking_terminal_cost_and_tilt_match_the_cpu():
+    """terminal_braking and tilt_weight (kernels/costs.py) with the damping correction on CUDA: the
+    first command's costs are the CPU lanes' (float32 rounding and fast math apart); the graph then
+    replays with finite commands within the limits."""
+    cfg = MPPIConfig(samples=1024, adapt_damping=True, terminal_braking=True, tilt_weight=300.0)
+    goal = make_goal([4.0, 1.0, -50.0], (0.0, 0.0, np.sin(0.6), np.cos(0.6)))
+    x = make_goal([0.0, 0.0, -50.0], (np.sin(0.1), 0.0, 0.0, np.cos(0.1)))
+    x[7:13] = [1.2, -0.4, 0.3, 0.05, -0.1, 0.2]
+    gpu, cpu = (MPPIController(cfg.replace(device=d), rexrov2("controller"), goal) for d in (CUDA, "cpu"))
+    gpu.command(x)
+    cpu.command(x)
+    np.testing.assert_allclose(gpu.costs, cpu.costs, rtol=1e-3)
+    for _ in range(3):
+        u = gpu.command(x)
+        assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= gpu.action_limits)
+
+
 def test_cuda_ess_temperature_holds_its_target_inside_the_graph():
     v = rexrov2("controller")
     for target in (0.05, 0.3):

@@ -80,8 +80,10 @@ def test_lanes_match_scalar_bit_for_bit(integrator, current, body):
 
 def test_lanes_match_scalar_with_the_estimated_current():
     """adapt_damping: the current the estimator learns on the device is in every rollout (the lanes
-    driver runs the kernels of both current flags); commands, costs and estimates equal the scalar's."""
-    kw = dict(samples=999, threads=3, noise_std=0.3, collision_body="vehicle", vehicle_radius=0.2, adapt_damping=True)
+    driver runs the kernels of both current flags); commands, costs and estimates equal the scalar's,
+    with the braking terminal cost (on the corrected model) and the tilt term on too."""
+    kw = dict(samples=999, threads=3, noise_std=0.3, collision_body="vehicle", vehicle_radius=0.2, adapt_damping=True,
+              terminal_braking=True, tilt_weight=300.0)
     a, b = controller("scalar", **kw), controller("lanes", **kw)
     for step in range(4):
         x = moving_start(step)

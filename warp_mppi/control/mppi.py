@@ -119,6 +119,16 @@ class MPPIConfig:
             RexROV2, which keeps the paper's numbers); :meth:`paper` pins the paper's.
         terminal_weights: diagonal weights (10) of the terminal cost, >= 0; None = 100 x the pose part
             of the (resolved) stage weights and zero on velocity, as the paper's code.
+        terminal_braking: score the terminal position where the vehicle would come to rest if it
+            braked at once with its action limits against the model's drag from the horizon's last
+            state (:func:`kernels.costs.stopping_point`), not where the horizon ends: a plan that
+            reaches the goal too fast to stop then costs its overshoot even when the horizon is
+            shorter than the time to stop. False: the paper's terminal cost.
+        tilt_weight: weight (>= 0) of the tilt away from the goal's, |up(q) - up(q_goal)|^2 (about
+            the tilt angle squared, rad^2), in the stage cost, whatever the heading: the geodesic angle
+            of ``state_weights`` hardly sees a roll while a large yaw error remains, which a vehicle
+            with a weak restoring moment (BlueROV2 Heavy: 1.3 N m/rad) turns into a large roll in a
+            turn. 0: no such term (the paper's cost).
         action_limits: symmetric wrench limits (6) in N and N m, > 0; None = the vehicle's.
         integrator: "euler", "rk2" (Heun) or "rk4" for the prediction model.
         smoothing: (window, order) of a Savitzky-Golay filter over the plan (window odd,
@@ -199,6 +209,8 @@ class MPPIConfig:
     noise_std: float | Sequence[float] | None = None
     state_weights: Sequence[float] | None = None
     terminal_weights: Sequence[float] | None = None
+    terminal_braking: bool = False
+    tilt_weight: float = 0.0
     action_limits: Sequence[float] | None = None
     integrator: str = "rk2"
     smoothing: tuple[int, int] | str | None = "auto"
@@ -287,6 +299,8 @@ class MPPIConfig:
             raise ValueError(f"disturbance_time_constant must be >= dt = {self.dt:g} s, got {tau:g}")
         set_("disturbance_time_constant", tau)
         set_("adapt_damping", checks.flag("adapt_damping", self.adapt_damping))
+        set_("terminal_braking", checks.flag("terminal_braking", self.terminal_braking))
+        set_("tilt_weight", checks.number("tilt_weight", self.tilt_weight, low=0.0, high=float(np.finfo(np.float32).max)))
         tau_a = checks.positive("adaptation_time_constant (s)", self.adaptation_time_constant)
         if tau_a < self.dt:
             raise ValueError(f"adaptation_time_constant must be >= dt = {self.dt:g} s, got {tau_a:g}")
@@ -320,7 +334,7 @@ class MPPIConfig:
         0.01) x 25, i.e. heave five times the other axes, and the paper's Q
         (:data:`PAPER_STATE_WEIGHTS`, whatever the vehicle). ``changes`` override fields."""
         paper = dict(temperature=0.06, noise_std=PAPER_NOISE_STD, smoothing=None, tail="zeros",
-                     state_weights=PAPER_STATE_WEIGHTS, adapt_damping=False,
+                     state_weights=PAPER_STATE_WEIGHTS, adapt_damping=False, terminal_braking=False, tilt_weight=0.0,
                      estimate_disturbance=False, collision_body="point", vehicle_radius=0.0,
                      collision_margin=0.0)  # fmt: skip
         return cls(**{**paper, **changes})
@@ -714,6 +728,9 @@ class _MPPIBase:
             w.stage_position, w.stage_angle, w.stage_twist = wp.vec3(*q[:3]), q[3], wp.spatial_vector(*q[4:])
             w.terminal_position, w.terminal_angle = wp.vec3(*qt[:3]), qt[3]
             w.terminal_twist = wp.spatial_vector(*qt[4:])
+            w.braking_force = wp.vec3(*limits[:3])
+            w.braking = float(cfg.terminal_braking)
+            w.stage_tilt = cfg.tilt_weight
             weights.append(w)
             std = self._noise_std[e] if not self._slots else np.ones(6)  # thruster space: action_std below
             sp = rollout.Sampling()
