@@ -1,6 +1,7 @@
 """What the online model estimate costs per command: no estimate, the constant wrench alone (the
-default) and the damping and current corrections beside it (``adapt_damping=True``), with the CPU lanes and
-scalar rollouts (or CUDA). The measured states move at 0.5 m/s, so that the damping update runs on
+default), the damping and current corrections beside it (``adapt_damping=True``), and those with the
+braking terminal cost and the tilt term (``terminal_braking=True, tilt_weight=2000``), with the CPU
+lanes and scalar rollouts (or CUDA). The measured states move at 0.5 m/s, so that the damping update runs on
 every command. The configurations are timed round robin in one run: compare the rows as ratios.
 
 Usage: python benchmarks/adaptation_cost.py [--device cpu|cuda:0] [--samples 2000] [--horizon 25]
@@ -32,7 +33,9 @@ def main():
         cfg = base if r == "cuda" else base.replace(cpu_rollout=r)
         cases += [(f"{r}: no estimate", cfg.replace(estimate_disturbance=False)),
                   (f"{r}: constant wrench only (default)", cfg),
-                  (f"{r}: damping + current + constant (adapt_damping)", cfg.replace(adapt_damping=True))]  # fmt: skip
+                  (f"{r}: damping + current + constant (adapt_damping)", cfg.replace(adapt_damping=True)),
+                  (f"{r}: adapt_damping, terminal_braking, tilt_weight",
+                   cfg.replace(adapt_damping=True, terminal_braking=True, tilt_weight=2000.0))]  # fmt: skip
     goal = make_goal([10.0, 0.0, -50.0])
     calls = []
     for _, cfg in cases:
@@ -51,7 +54,7 @@ def main():
     print("| configuration | median ms | p95 ms | vs no estimate |")
     print("|---|---:|---:|---:|")
     for i, ((label, _), ms) in enumerate(zip(cases, times)):
-        ref = float(np.median(times[3 * (i // 3)]))
+        ref = float(np.median(times[4 * (i // 4)]))
         print(f"| {label} | {np.median(ms):.3f} | {np.percentile(ms, 95):.3f} | {np.median(ms) / ref:.3f} |")
 
 
