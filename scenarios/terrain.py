@@ -6,13 +6,14 @@ quay wall) for MPPI, against the targets scaled with the vehicle.
         [--seed 0] [--duration S] [--out DIR] [--record DIR]
 
 One row per task: seafloor contacts and collisions, the lowest point of the hull above the bottom
-(m), the altitude RMS error (m, past the first 5 % of the path), the horizontal cross-track RMS
-error (m), completion, the final error (m), the hull's clearance from the structures (exact mesh
-distances, m) and the median command time; then each target of issue 22 scaled by the scene's scale
+(m), the altitude RMS error (m, of the hull's bottom, past the first 5 % of the path), the
+horizontal cross-track RMS error (m), completion, the final error (m), the hull's clearance from the
+structures (exact mesh distances, m) and the median command time; then each target of issue 22 scaled by the scene's scale
 s (the built-ins' docstrings) and whether the run meets it, and for terrain-survey how much of the
 asked altitude the collision body (with the default margin) allows along the flown track
-(warp_mppi.terrain.Seafloor.least_altitude): the RMS of the shortfall bounds the altitude error
-from below for any controller that keeps the body clear at the run's attitudes.
+(warp_mppi.terrain.Seafloor.least_altitude, less the hull bottom's depth below the reference point):
+the RMS of the shortfall bounds the altitude error from below for any controller that keeps the body
+clear at the run's attitudes.
 """
 
 import sys
@@ -24,6 +25,7 @@ from warp_mppi.control.mppi import COLLISION_MARGIN_FRACTION
 from warp_mppi.experiments import get_scenario
 from warp_mppi.experiments.scenario import REFERENCE_SIZE
 from warp_mppi.experiments.study import emit, main_guard, markdown_table, run_cases, script_parser
+from warp_mppi.terrain import hull_bottom_depth
 
 TASKS = ("terrain-survey", "harbour")
 
@@ -67,7 +69,7 @@ def main(argv=None) -> int:
             v = sc.controller_vehicle()
             margin = COLLISION_MARGIN_FRACTION * float(v.hull.size[0])
             body = np.array([[*b.center, b.radius + margin] for b in v.collision_spheres])
-            short = np.maximum(0.0, sc.seafloor.least_altitude(r.states, body) - sc.altitude)
+            short = np.maximum(0.0, sc.seafloor.least_altitude(r.states, body) - hull_bottom_depth(v.hull) - sc.altitude)
             rms = float(np.sqrt(np.mean(short**2)))
             line += (f"; the collision body with its margin needs more than {sc.altitude:.3g} m at "
                      f"{100 * np.mean(short > 0):.0f} % of the states, RMS shortfall {rms:.3f} m")  # fmt: skip

@@ -110,16 +110,19 @@ def test_the_vehicle_spheres_collide_with_the_bottom_in_both_rollouts():
 
 
 def test_altitude_over_a_flat_bottom_is_the_goal_at_that_depth():
-    """Over a flat seabed at -57 m, ``altitude`` 4 m asks for z = -53 m at every sample and step: the
-    same costs as the goal at -53 m without the altitude rule (and no collision so far above it)."""
+    """Over a flat seabed at -57 m, ``altitude`` 4.2 m (of the hull's bottom, 0.8 m below the
+    RexROV2's reference point: its 1.6 m tall hull box is centred on it) asks for z = -52 m at every
+    sample and step: the same costs as the goal at -52 m without the altitude rule (and no collision
+    so far above it)."""
     flat = Seafloor(np.full((10, 12), -57.0), origin=(-20.0, -20.0), cell=5.0)
     cfg = MPPIConfig(samples=200)
-    follow = MPPIController(cfg, rexrov2("controller"), GOAL, seafloor=flat, altitude=4.0)
-    deep = MPPIController(cfg, rexrov2("controller"), make_goal([8.0, 0.0, -53.0]), seafloor=flat)
+    follow = MPPIController(cfg, rexrov2("controller"), GOAL, seafloor=flat, altitude=4.2)
+    deep = MPPIController(cfg, rexrov2("controller"), make_goal([8.0, 0.0, -52.0]), seafloor=flat)
     for _ in range(3):
-        np.testing.assert_allclose(follow.command(START), deep.command(START), rtol=1e-5, atol=1e-3)
+        # float32: the altitude rule adds w_z ((z - h - a)^2 - (z - z_goal)^2) to the cost, rounded
+        np.testing.assert_allclose(follow.command(START), deep.command(START), rtol=1e-4, atol=1e-3)
         np.testing.assert_allclose(follow.costs, deep.costs, rtol=1e-6)
-    assert follow.altitude == 4.0 and deep.altitude is None
+    assert follow.altitude == 4.2 and deep.altitude is None
     follow.set_altitude(None)  # back to the goal's depth: the plain controller's costs
     plain = MPPIController(cfg, rexrov2("controller"), GOAL, seafloor=flat)
     follow.reset()
@@ -303,8 +306,9 @@ def test_terrain_survey_is_generated_and_scaled():
     s = blue.altitude / rex.altitude
     assert rex.altitude == 2.0 and s == pytest.approx(0.575 / 1.5)  # by the BlueROV2's width
     np.testing.assert_array_equal(rex.seafloor.heights, get_scenario("terrain-survey").seafloor.heights)  # seeded
-    assert rex.seafloor.altitude(rex.start[:3]) == pytest.approx(2.0)
-    assert blue.seafloor.altitude(blue.start[:3]) == pytest.approx(blue.altitude)
+    # the start's hull bottom (0.8 m and 0.127 m below the reference points) is at the altitude
+    assert rex.seafloor.altitude(rex.start[:3]) == pytest.approx(2.0 + 0.8)
+    assert blue.seafloor.altitude(blue.start[:3]) == pytest.approx(blue.altitude + 0.254 / 2)
     h = rex.seafloor
     rel = h.heights - h.heights.mean()
     assert 4.0 < np.ptp(rel) < 8.0  # the 4 m ridge on the roughness and the slope
@@ -335,6 +339,25 @@ def test_a_batch_shares_the_seafloor_and_equals_the_runs_alone():
         assert result.metrics["min_altitude"] == alone.metrics["min_altitude"]
     with pytest.raises(ValueError, match=r"scenarios\[1\].seafloor differs .* share one seafloor"):
         run_batch([sc, get_scenario("harbour", duration=1.0)], configs=[cfg, cfg])
+
+
+def test_the_altitude_error_is_the_hull_bottoms():
+    """``altitude_rms_error`` measures the height of the hull's bottom (0.8 m below the RexROV2's
+    reference point) above the seabed straight under it, against the altitude asked."""
+    from warp_mppi.experiments.metrics import altitude_metrics
+
+    sc = get_scenario("terrain-survey")
+    s = np.linspace(0.0, sc.path.length, 400)
+    xy = np.array([sc.path.point_at(v)[:2] for v in s])
+    states = np.tile(START, (len(s), 1))
+    states[:, :2] = xy
+    high = np.where(np.arange(len(s)) % 2 == 0, 0.3, -0.3)  # alternately 0.3 m above and below the altitude
+    states[:, 2] = sc.seafloor.height(xy[:, 0], xy[:, 1]) + 0.8 + sc.altitude + high
+    assert altitude_metrics(sc, rexrov2().hull, states)["altitude_rms_error"] == pytest.approx(0.3)
+    states[:, 2] -= 0.8  # the reference point at the altitude: the hull's bottom 0.8 m lower
+    error = altitude_metrics(sc, rexrov2().hull, states)["altitude_rms_error"]
+    assert error == pytest.approx(np.sqrt(0.8**2 + 0.3**2), rel=0.05)  # 0.8 +- 0.3 over the counted states
+    assert altitude_metrics(sc.replace(altitude=None), rexrov2().hull, states)["altitude_rms_error"] is None
 
 
 def test_least_altitude_of_a_level_body_over_a_slope():

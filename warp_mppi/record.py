@@ -28,8 +28,9 @@ Entity layout (timelines ``step`` and ``sim_time``)::
                                 ``current_estimate``, e.g. MPPI): world x, y (m/s)
     plots/compute_ms            Scalars time per command (ms)
     plots/cross_track           Scalars cross-track error (m) against the path (with a path or trajectory)
-    plots/altitude              Scalars height above the seafloor (m): of the reference point, of the hull's
-                                lowest point, and the altitude asked (with a seafloor)
+    plots/altitude              Scalars height above the seafloor (m): the altitude (of the hull's bottom,
+                                as a DVL there reads it), of the hull's lowest point, and the altitude asked
+                                (with a seafloor)
 
 The recorder uses only the controller interfaces of :mod:`warp_mppi.control.protocol`: any
 :class:`~warp_mppi.control.Controller` is recorded; a :class:`~warp_mppi.control.SamplingController`
@@ -53,6 +54,7 @@ from .control.protocol import SamplingController
 from .obstacles import Cylinder, Sphere, box_surface_points, hull_points_world
 from .state import axis_errors
 from .structures import MeshObstacle
+from .terrain import hull_bottom_depth
 
 SERIES_FLUSH_STEPS = 50  # plot rows are sent in bulk, and the file flushed, every this many steps, and on close
 FLUSH_TIMEOUT = 5.0  # s a flush may take before the recording is declared failed
@@ -160,7 +162,7 @@ def plots_for(vehicle, scenario=None) -> list[Plot]:
         if scenario is not None and getattr(scenario, "seafloor", None) is not None else [])  # fmt: skip
 
 
-ALTITUDE_SERIES = ("reference point", "hull's lowest point", "asked")
+ALTITUDE_SERIES = ("altitude (hull bottom)", "hull's lowest point", "asked")
 _DEPTH_RAMP = np.array([[40, 40, 110], [40, 110, 150], [90, 160, 120], [190, 170, 110], [230, 210, 170]], float)
 
 
@@ -419,7 +421,8 @@ class Recorder:
                 self._hull_points = box_surface_points(hull.size, hull.center)
             lowest = float(np.min(floor.altitude(hull_points_world(state[None], self._hull_points)[0])))
             asked = self.scenario.altitude if self.scenario.altitude is not None else np.nan
-            self._scalars("plots/altitude", k, sim_time, [float(floor.altitude(state[:3])), lowest, asked])
+            held = float(floor.altitude(state[:3])) - hull_bottom_depth(hull)
+            self._scalars("plots/altitude", k, sim_time, [held, lowest, asked])
         if self._mission is not None:
             path, window = self._mission
             here = state[None, :3] * ([1.0, 1.0, 0.0] if getattr(self.scenario, "altitude", None) is not None else 1.0)

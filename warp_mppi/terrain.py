@@ -434,6 +434,15 @@ class WorldBuffers:
 MAX_ALTITUDE = 1e4  # m
 
 
+def hull_bottom_depth(hull) -> float:
+    """Depth (m) of the bottom of a vehicle's hull box (``hull.size``, ``hull.center``, body FLU)
+    below its reference point (RexROV2 0.8 m, BlueROV2 Heavy 0.127 m). An altitude is the hull
+    bottom's height above the seafloor, as a DVL or altimeter at the bottom of the hull reads it:
+    the reference point's height above the seafloor straight under it, less this depth."""
+    return float(0.5 * hull.size[2] - hull.center[2])
+
+
+
 def check_altitudes(altitude, n: int, seafloor: Seafloor | None) -> np.ndarray:
     """(n,) altitudes (m, > 0) above the seafloor, NaN where none is asked: ``altitude`` None, one
     number for all, or n entries (numbers or None); ValueError without a seafloor to hold it over."""

@@ -55,7 +55,7 @@ from ..obstacles import pack as pack_obstacles
 from ..reference import Path, Trajectory, end_state
 from ..state import rotation_matrix
 from ..structures import MeshObstacle
-from ..terrain import WorldBuffers, check_altitudes, check_seafloor
+from ..terrain import WorldBuffers, check_altitudes, check_seafloor, hull_bottom_depth
 from ..vehicles import Vehicle
 from ..vehicles.reading import parse_data, read_input
 from .estimator import observer
@@ -864,7 +864,7 @@ class _MPPIBase:
             self._write_obstacles(e, obstacles[e])
         if current is not None:
             self._current.write(everyone, current)
-        self._altitude.write(everyone, altitudes[:, None])
+        self._write_altitudes(everyone, altitudes)
         args = self._rollout_args = rollout.RolloutInputs()
         args.model, args.weights, args.sampling, args.x0 = self._model, self._weights, self._sampling, self._x0
         args.reference, args.plan, args.seed, args.current = self._reference, self._plan, self._seed, self._current.array
@@ -1012,8 +1012,10 @@ class _MPPIBase:
         self._check_goal_clear(env)
 
     def _write_altitudes(self, rows: Sequence[int], altitudes: np.ndarray) -> None:
+        """Hold ``altitudes`` (of the hull's bottom, NaN: none): the rollouts' altitude rule holds the
+        reference point, :func:`~warp_mppi.terrain.hull_bottom_depth` higher."""
         self._altitudes[rows] = altitudes
-        self._altitude.write(rows, altitudes[:, None])
+        self._altitude.write(rows, (altitudes + hull_bottom_depth(self.vehicle.hull))[:, None])
 
     def _check_goal_clear(self, env: int) -> None:
         goal = self._goal_states[env]
@@ -1298,13 +1300,13 @@ class _EnvAccess:
         return self._engine._obstacle_items[self._index]
 
     def set_altitude(self, altitude) -> None:
-        """Hold ``altitude`` (m above the seafloor, > 0) from the next command, or the reference's
-        depth (None); needs a seafloor."""
+        """Hold the hull's bottom ``altitude`` (m above the seafloor, > 0) from the next command, or
+        the reference's depth (None); needs a seafloor."""
         self._engine._write_altitudes([self._index], check_altitudes(altitude, 1, self._engine.seafloor))
 
     @property
     def altitude(self) -> float | None:
-        """The altitude (m) the reference holds above the seafloor, None for its own depth."""
+        """The altitude (m, of the hull's bottom) held above the seafloor, None for the reference's depth."""
         a = float(self._engine._altitudes[self._index])
         return a if np.isfinite(a) else None
 
@@ -1473,9 +1475,10 @@ class MPPIController(_EnvAccess, _MPPIBase):
         current: world-frame current (3,) m/s known to the prediction model, or None.
         seafloor: a :class:`~warp_mppi.terrain.Seafloor` every collision sphere of every rollout is
             kept above (a sample that touches it collides), or None.
-        altitude: with a seafloor, the height (m, > 0) above it that replaces the depth of the
-            reference (goal, path or trajectory), evaluated per sample and step under the sampled
-            position (terrain following); None keeps the reference's depth.
+        altitude: with a seafloor, the height (m, > 0) of the hull's bottom above it (as a DVL at the
+            bottom of the hull reads it, :func:`~warp_mppi.terrain.hull_bottom_depth`) that replaces
+            the depth of the reference (goal, path or trajectory), evaluated per sample and step
+            under the sampled position (terrain following); None keeps the reference's depth.
 
     ``goal_in_obstacle`` tells (and a RuntimeWarning says) when the goal lies inside an obstacle.
     ``collision_spheres`` (n, 4: centre in body FLU, radius, m) is the body the rollouts check, each
@@ -1586,7 +1589,7 @@ class MPPIBatch(_MPPIBase):
         smoothing: E entries of (window, order), "auto" or None, or None for ``config.smoothing``
             everywhere.
         seafloor: a :class:`~warp_mppi.terrain.Seafloor` shared by every environment, or None.
-        altitude: with a seafloor, the height above it to hold (m, see :class:`MPPIController`): one
+        altitude: with a seafloor, the hull bottom's height above it to hold (m, see :class:`MPPIController`): one
             value for all, (E,) values with None or NaN for environments that keep their depth, or None.
         target_ess: (E,) ESS target per environment (a fraction of K in (0, 1], the temperature
             adapted as ``temperature_mode="ess"``; 0: the fixed temperature), or None (the config's).
@@ -1762,14 +1765,15 @@ class MPPIBatch(_MPPIBase):
         return self._current.read()
 
     def set_altitude(self, altitudes, envs=None) -> None:
-        """Environments ``envs`` (None: all) hold ``altitudes`` (m above the seafloor: one value, or
-        one per environment, None for the reference's depth) from the next command."""
+        """Environments ``envs`` (None: all) hold ``altitudes`` (m of the hull's bottom above the
+        seafloor: one value, or one per environment, None for the reference's depth) from the next
+        command."""
         rows = self._envs(envs)
         self._write_altitudes(rows, check_altitudes(altitudes, len(rows), self.seafloor))
 
     @property
     def altitudes(self) -> np.ndarray:
-        """(E,) altitudes (m) held above the seafloor, NaN where the reference keeps its depth."""
+        """(E,) altitudes (m, of the hull's bottom) held above the seafloor, NaN where the reference keeps its depth."""
         return self._altitudes.copy()
 
     def set_disturbance(self, wrenches, envs=None) -> None:

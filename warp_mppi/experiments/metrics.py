@@ -10,6 +10,7 @@ import numpy as np
 from .. import files
 from ..reference import Trajectory
 from ..state import AXES
+from ..terrain import hull_bottom_depth
 
 ACQUISITION = 0.05  # fraction of a path's length not counted in the cross-track metrics (acquiring the first line)
 
@@ -180,19 +181,20 @@ def reference_metrics(scenario, hull_length: float, t: np.ndarray, states: np.nd
 
 
 
-def altitude_metrics(scenario, hull_length: float, states: np.ndarray) -> dict:
-    """``altitude_rms_error`` (m): the reference point's height above the seafloor against the
-    scenario's ``altitude``, over the states past the first 5 % of a path's length (all states for a
-    goal or a trajectory); None without an altitude."""
+def altitude_metrics(scenario, hull, states: np.ndarray) -> dict:
+    """``altitude_rms_error`` (m): the altitude held (the height of the bottom of the ``hull`` box
+    above the seafloor straight under the reference point, :func:`~warp_mppi.terrain.hull_bottom_depth`)
+    against the scenario's ``altitude``, over the states past the first 5 % of a path's length (all
+    states for a goal or a trajectory); None without an altitude."""
     if scenario.altitude is None or scenario.seafloor is None:
         return {"altitude_rms_error": None}
-    error = scenario.seafloor.altitude(states[:, :3]) - scenario.altitude
+    error = scenario.seafloor.altitude(states[:, :3]) - hull_bottom_depth(hull) - scenario.altitude
     ref = scenario.reference
     if ref is not None and not isinstance(ref, Trajectory):
         path = ref.as_path()
         path = dataclasses.replace(path, points=path.points * [1.0, 1.0, 0.0])
         flat = states[:, :3] * [1.0, 1.0, 0.0]
-        counted = path.track(flat, path.window(hull_length))[0] >= ACQUISITION * path.length
+        counted = path.track(flat, path.window(float(hull.size[0])))[0] >= ACQUISITION * path.length
         if counted.any():
             error = error[counted]
     return files.strict({"altitude_rms_error": float(np.sqrt(np.mean(error**2)))})

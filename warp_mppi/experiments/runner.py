@@ -230,7 +230,7 @@ def make_result(scenario: Scenario, plant, controller_name: str, action_limits, 
     metrics = compute_metrics(t, errors, thrusts, scenario.control_period, clear, compute_ms, hull_clearances=hull,
                               seafloor_altitudes=bottom)  # fmt: skip
     metrics.update(reference_metrics(scenario, float(plant.hull.size[0]), t, states))
-    metrics.update(altitude_metrics(scenario, float(plant.hull.size[0]), states))
+    metrics.update(altitude_metrics(scenario, plant.hull, states))
     metrics["invalid_measurements"] = invalid
     metrics["infeasible_steps"] = infeasible
     if health_estimates is not None and len(health_estimates):

@@ -16,7 +16,7 @@ from ..reference import Path, Trajectory, end_state, path_from_dict, trajectory_
 from ..sim import MAX_PHYSICS_DT
 from ..state import make_state, rotation_matrix
 from ..structures import MeshObstacle, box_mesh, grid_cell_for, grid_padding_for, merge_meshes, prism_mesh
-from ..terrain import Seafloor, check_altitudes, check_seafloor, seafloor_from_dict, synthetic_seabed
+from ..terrain import Seafloor, check_altitudes, check_seafloor, hull_bottom_depth, seafloor_from_dict, synthetic_seabed
 from ..vehicles import Vehicle
 
 # Q of the paper's task files (MT p3.9 config/tasks/*.yaml): no weight on heave velocity.
@@ -66,8 +66,9 @@ class Scenario:
         plant_added_mass_scale: factors (one or six) on the plant's added mass, or None.
         seafloor: a :class:`~warp_mppi.terrain.Seafloor` (bathymetry) the vehicle must stay above,
             or None for open water; the start must have the whole hull above it.
-        altitude: with a seafloor, the height (m, > 0) above it that the controller holds instead
-            of the reference's depth (terrain following), or None. The PID baselines ignore it.
+        altitude: with a seafloor, the height (m, > 0) of the hull's bottom above it that the
+            controller holds instead of the reference's depth (terrain following), or None. The PID
+            baselines ignore it.
         description: one line for ``warp-mppi list``.
     """
 
@@ -290,8 +291,10 @@ def _terrain_survey(at, scale: float, vehicle: Vehicle) -> dict:
     (seed :data:`TERRAIN_SEED`): a 2 % slope down along the legs, 0.3 m RMS roughness at about 5 m
     wavelength and a 4 m Gaussian ridge, 6 m wide at half height, across the legs at x = 10 m; the
     unmodelled 0.2 m/s current across the legs. Lengths (altitude, heights, wavelength) x s, speed
-    and current x sqrt(s). The path's points lie at the altitude over the seabed."""
+    and current x sqrt(s). The altitude is the hull bottom's (:func:`~warp_mppi.terrain.hull_bottom_depth`);
+    the start and the path's points are at it."""
     altitude = 2.0 * scale
+    bottom = hull_bottom_depth(vehicle.hull)
     start = at((0.0, 0.0, 0.0))
     floor = synthetic_seabed(
         TERRAIN_SEED, start[:2] + scale * np.array([-10.0, -10.0]), start[:2] + scale * np.array([30.0, 22.0]),
@@ -299,12 +302,12 @@ def _terrain_survey(at, scale: float, vehicle: Vehicle) -> dict:
         ridges=[(4.0 * scale, 6.0 * scale, start[:2] + scale * np.array([10.0, 0.0]), 90.0)],
         source="terrain-survey seabed",
     )  # fmt: skip
-    # the seabed lies at the altitude below the start
-    floor = Seafloor(floor.heights + (start[2] - altitude - floor.height(start[0], start[1])), floor.origin,
+    # the seabed lies at the altitude below the start's hull bottom
+    floor = Seafloor(floor.heights + (start[2] - bottom - altitude - floor.height(start[0], start[1])), floor.origin,
                      floor.cell, source=floor.source)  # fmt: skip
     corners = [(0, 0), (20, 0), (20, 4), (0, 4), (0, 8), (20, 8), (20, 12), (0, 12)]
     points = [at((x, y, 0.0)) for x, y in corners]
-    points = [(p[0], p[1], float(floor.height(p[0], p[1])) + altitude) for p in points]
+    points = [(p[0], p[1], float(floor.height(p[0], p[1])) + bottom + altitude) for p in points]
     path = Path(points, speed=0.5 * np.sqrt(scale), corner_radius=1.0 * scale)
     return {"path": path, "current": (0.0, 0.2 * np.sqrt(scale), 0.0), "duration": _mission_time(path.duration),
             "seafloor": floor, "altitude": altitude}  # fmt: skip
