@@ -71,7 +71,7 @@ def test_synopsis_lists_every_option_of_run(capsys):
     synopsis = next(body for lang, body in BLOCKS if lang == "" and "warp-mppi run" in body)
     pattern = r"(?<![\w-])(--[a-z][a-z-]*|-v)\b"
     options = {}
-    for sub in ("list", "check-vehicle", "new-vehicle", "run"):
+    for sub in ("list", "check-vehicle", "new-vehicle", "run", "bake-grid"):
         assert f"warp-mppi {sub}" in synopsis
         with pytest.raises(SystemExit):
             cli.main([sub, "--help"])

@@ -145,6 +145,43 @@ def test_scenario_file_with_an_stl_structure_and_its_saved_grid(tmp_path):
         load_scenario(tmp_path / "s.json")
 
 
+def test_bake_grid_command_writes_the_grid_a_scenario_would_bake_and_never_overwrites(tmp_path, capsys):
+    """``warp-mppi bake-grid`` bakes the placed mesh on the vehicle's cell and padding, as a scenario
+    file with that mesh does, into a file the scenario's ``grid`` key loads; an existing file is kept
+    (exit 2) unless --force; bad arguments exit 2 before anything is written."""
+    trimesh = pytest.importorskip("trimesh")
+    from warp_mppi import cli
+
+    v, f = box_mesh((0, -3, -3), (1.5, 3, 3))
+    trimesh.Trimesh(v, f).export(tmp_path / "wall.stl")
+    grid = tmp_path / "wall_grid.npz"
+    args = ["bake-grid", str(tmp_path / "wall.stl"), "--out", str(grid), "--position", "4", "3", "-50", "--yaw", "90"]
+    assert cli.main(args) == 0
+    assert "12 triangles" in capsys.readouterr().out
+    mesh = {"type": "mesh", "file": "wall.stl", "position": [4.0, 3.0, -50.0], "yaw": 90.0}
+    data = {"name": "wall", "waypoints": [[10.0, 0.0, -50.0]], "duration": 1.0, "obstacles": [mesh]}
+    (tmp_path / "s.json").write_text(json.dumps(data))
+    baked = load_scenario(tmp_path / "s.json").obstacles[0].grid  # the scenario bakes its own
+    loaded = load_distance_grid(grid)
+    assert loaded.cell == baked.cell == pytest.approx(0.8504 / 4)
+    np.testing.assert_array_equal(loaded.lower, baked.lower)
+    np.testing.assert_array_equal(loaded.values, baked.values)
+    data["obstacles"][0]["grid"] = "wall_grid.npz"
+    (tmp_path / "s.json").write_text(json.dumps(data))
+    np.testing.assert_array_equal(load_scenario(tmp_path / "s.json").obstacles[0].grid.values, baked.values)
+    before = grid.read_bytes()
+    assert cli.main([*args[:-2], "--yaw", "0"]) == 2  # the file exists: kept
+    assert "exists; pass --force" in capsys.readouterr().err and grid.read_bytes() == before
+    assert cli.main([*args[:-2], "--yaw", "0", "--force", "--cell", "0.5"]) == 0
+    assert load_distance_grid(grid).cell == 0.5
+    for bad, word in ((["--out", str(tmp_path / "g.npy")], "must end in .npz"), (["--out", str(tmp_path / "g.npz"), "--scale", "0"], "--scale"),
+                      (["--out", str(tmp_path / "no" / "g.npz")], "does not exist")):  # fmt: skip
+        assert cli.main([*args[:2], *args[4:], *bad]) == 2
+        assert word in capsys.readouterr().err
+    assert cli.main(["bake-grid", str(tmp_path / "none.stl"), "--out", str(tmp_path / "g.npz")]) == 2
+    assert "none.stl cannot be read" in capsys.readouterr().err and not (tmp_path / "g.npz").exists()
+
+
 @pytest.mark.parametrize(
     "content, message",
     [(None, "cannot be read: No such file"), (b"", "is empty"), (b"solid x\nendsolid x\n", "holds no triangles|cannot be read")],

@@ -10,6 +10,8 @@
                   [--samples K] [--held-out N] [--duration S] [--device ...] [--out DIR] [--force|--resume] [--ray ADDRESS]
     warp-mppi identify [LOG.csv|LOG.mcap] --vehicle NAME|FILE [--output FITTED.yaml] [--manoeuvre SCENARIO.yaml]
                   [--physics-dt S] [--odometry-topic T] [--wrench-topic T] [--force]
+    warp-mppi bake-grid MESH --out GRID.npz [--vehicle NAME|FILE] [--position X Y Z] [--yaw DEG] [--scale S]
+                  [--cell M] [--padding M] [--force]
 
 Errors (unknown names, bad values, unwritable or clashing paths) print one line and exit with status
 2 before anything runs or is written; a failure while running (a full disk, a run-away plant) prints
@@ -106,7 +108,54 @@ def _parser() -> Parser:
     i.add_argument("--odometry-topic", default=None, help="MCAP: the nav_msgs/Odometry topic (default: the only one)")
     i.add_argument("--wrench-topic", default=None, help="MCAP: the geometry_msgs/WrenchStamped topic (default: the only one)")
     i.add_argument("--force", action="store_true", help="overwrite existing output files")
+    b = sub.add_parser("bake-grid", help="bake a mesh (STL/OBJ, extra maps) into a distance grid file once, for a "
+                                         "scenario's mesh obstacle to load (its grid key) instead of baking it")  # fmt: skip
+    b.add_argument("mesh", help="the structure's mesh file (.stl or .obj)")
+    b.add_argument("--out", metavar="GRID.npz", required=True, help="the distance grid file to write (.npz)")
+    b.add_argument("--vehicle", default="rexrov2",
+                   help="built-in vehicle name or vehicle YAML file whose collision spheres give the cell and the "
+                        "padding, as a scenario with this vehicle bakes them (default rexrov2)")  # fmt: skip
+    b.add_argument("--position", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("X", "Y", "Z"),
+                   help="where the mesh is placed (m, world ENU), as the scenario's position (default 0 0 0)")
+    b.add_argument("--yaw", type=float, default=0.0, help="rotation about z (degrees), as the scenario's yaw (default 0)")
+    b.add_argument("--scale", type=positive_float, default=1.0, help="scale factor, as the scenario's scale (default 1)")
+    b.add_argument("--cell", type=positive_float, default=None, metavar="M",
+                   help="grid spacing (m; default: a quarter of the vehicle's smallest collision sphere)")
+    b.add_argument("--padding", type=positive_float, default=None, metavar="M",
+                   help="room around the mesh (m; default: the vehicle's largest collision sphere + a quarter "
+                        "of its hull length)")  # fmt: skip
+    b.add_argument("--force", action="store_true", help="overwrite an existing grid file")
     return p
+
+
+def _bake_grid(args) -> int:
+    import time
+
+    from .structures import MeshObstacle, grid_cell_for, grid_padding_for
+
+    vehicle = vehicles.load(args.vehicle)  # a bad name or file: one line, exit 2
+    if not args.out.endswith(".npz"):
+        raise UsageError(f"--out must end in .npz, got {args.out!r}")
+    _check_folder("distance grid file", args.out)
+    check_distinct({"--out": args.out}, {"mesh file": args.mesh, **input_files(vehicle=args.vehicle)})
+    out = claim_output(args.out, args.force, "distance grid file")
+    cell = args.cell if args.cell is not None else grid_cell_for(vehicle)
+    padding = args.padding if args.padding is not None else grid_padding_for(vehicle)
+    start = time.perf_counter()
+    mesh = MeshObstacle.from_file(args.mesh, position=args.position, yaw=args.yaw, scale=args.scale, cell=cell,
+                                  padding=padding)  # fmt: skip
+    seconds = time.perf_counter() - start
+    g = mesh.grid
+    g.save(out, force=args.force)
+    nz, ny, nx = g.values.shape
+    print(f"baked {args.mesh} ({len(mesh.faces)} triangles{'' if mesh.watertight else ', not watertight'}) into "
+          f"{nx} x {ny} x {nz} samples, cell {g.cell:.4g} m, padding {padding:.4g} m, box "
+          f"{[round(float(v), 3) for v in g.lower]} .. {[round(float(v), 3) for v in g.upper]} m, in {seconds:.2f} s")
+    entry = (f"{{type: mesh, file: {args.mesh}, position: {[float(v) for v in args.position]}, yaw: {args.yaw:g}, "
+             f"scale: {args.scale:g}, grid: {out.name}}}")  # fmt: skip
+    print(f"distance grid written to {out}; a scenario file beside it loads it with the obstacle {entry} "
+          "(the same placement; file names relative to the scenario file)")
+    return 0
 
 
 def _identify(args) -> int:
@@ -196,6 +245,8 @@ def _run(argv, program: bool = False) -> int:
         return _identify(args)
     if args.command == "tune":
         return _tune(args, argv)
+    if args.command == "bake-grid":
+        return _bake_grid(args)
     if args.command == "list":
         print("vehicles:")
         for name in vehicles.builtin_vehicles():
