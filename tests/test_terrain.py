@@ -360,6 +360,25 @@ def test_the_altitude_error_is_the_hull_bottoms():
     assert altitude_metrics(sc.replace(altitude=None), rexrov2().hull, states)["altitude_rms_error"] is None
 
 
+def test_a_path_flown_through_the_bottom_is_not_completed():
+    """``completed`` needs the end reached with nothing touched on the way: the PID baselines hold the
+    path's depth, not the altitude, and fly through the terrain-survey's ridge."""
+    from warp_mppi.experiments.metrics import reference_metrics
+
+    sc = get_scenario("terrain-survey")
+    s = np.linspace(0.0, sc.path.length, 800)
+    states = np.tile(START, (len(s), 1))
+    states[:, :3] = [sc.path.point_at(v) for v in s]
+    t = np.arange(len(s)) * sc.path.duration / (len(s) - 1)
+    touched = np.zeros(len(s), bool)
+    clean = reference_metrics(sc, 2.6, t, states, touched)
+    assert clean["completed"] and clean["time_to_complete"] is not None
+    touched[300] = True  # one state with the hull in the seafloor
+    hit = reference_metrics(sc, 2.6, t, states, touched)
+    assert not hit["completed"] and hit["time_to_complete"] is None
+    assert hit["cross_track_rms_error"] == clean["cross_track_rms_error"]
+
+
 def test_least_altitude_of_a_level_body_over_a_slope():
     """Over the plane z = -50 + 0.5 x, a level sphere of radius 1 (with its margin) 0.4 m below and
     0.6 m ahead of the reference point touches when the point is h(x) + 0.3 + 1.118 + 0.4 up."""

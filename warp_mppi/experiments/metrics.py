@@ -130,7 +130,7 @@ def summary_line(result) -> str:
     )
 
 
-def reference_metrics(scenario, hull_length: float, t: np.ndarray, states: np.ndarray) -> dict:
+def reference_metrics(scenario, hull_length: float, t: np.ndarray, states: np.ndarray, touched=None) -> dict:
     """Metrics of the scenario's path or trajectory (all None without one) and the position RMS error.
 
     ``cross_track_rms_error`` and ``cross_track_max_error`` (m): distance from the reference point to
@@ -139,8 +139,10 @@ def reference_metrics(scenario, hull_length: float, t: np.ndarray, states: np.nd
     first 5 % of the path's length. ``along_track_speed_mean`` (m/s): progress over time from there to
     completion (or the end of the run). ``completed``: the progress reached the end (within the
     scenario's ``switch_distance``) while the position was within ``switch_distance`` of the end point,
-    so every segment was traversed in order (the tracker never skips ahead); ``time_to_complete``
-    (s, None if not). ``reference_rms_error`` (m, trajectories): position against the timed reference.
+    so every segment was traversed in order (the tracker never skips ahead), and the hull touched
+    nothing on the way (``touched``: (N+1,) bools, the states in which it touched an obstacle or the
+    seafloor, or None): a vehicle that flew through the bottom has not flown the path;
+    ``time_to_complete`` (s, None if not). ``reference_rms_error`` (m, trajectories): position against the timed reference.
     ``position_rms_error`` (m): position against the final goal over the whole run, for goals
     (station keeping); None with a path or trajectory. With an ``altitude`` (terrain following) the
     depth is the seabed's business: the path metrics are measured in the horizontal plane.
@@ -164,6 +166,8 @@ def reference_metrics(scenario, hull_length: float, t: np.ndarray, states: np.nd
     end_reached = (progress >= path.length - scenario.switch_distance) & (
         np.linalg.norm(positions - path.polyline[-1], axis=1) < scenario.switch_distance
     )
+    if touched is not None:
+        end_reached &= np.cumsum(np.asarray(touched, dtype=bool)) == 0
     if isinstance(ref, Trajectory):
         end_reached &= t >= ref.duration
         out["reference_rms_error"] = float(np.sqrt(np.mean(np.sum((states[:, :3] - ref.position_at(t)) ** 2, axis=1))))

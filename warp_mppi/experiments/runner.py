@@ -229,7 +229,8 @@ def make_result(scenario: Scenario, plant, controller_name: str, action_limits, 
         bottom = np.min(scenario.seafloor.altitude(hull_points_world(states, hull_points)), axis=1)
     metrics = compute_metrics(t, errors, thrusts, scenario.control_period, clear, compute_ms, hull_clearances=hull,
                               seafloor_altitudes=bottom)  # fmt: skip
-    metrics.update(reference_metrics(scenario, float(plant.hull.size[0]), t, states))
+    touched = (hull <= 0.0) | (np.zeros(len(t), bool) if bottom is None else bottom <= 0.0)
+    metrics.update(reference_metrics(scenario, float(plant.hull.size[0]), t, states, touched))
     metrics.update(altitude_metrics(scenario, plant.hull, states))
     metrics["invalid_measurements"] = invalid
     metrics["infeasible_steps"] = infeasible
