@@ -315,6 +315,9 @@ def test_terrain_survey_is_generated_and_scaled():
     np.testing.assert_allclose(blue.seafloor.heights - blue.seafloor.heights[0, 0], s * (h.heights - h.heights[0, 0]),
                                atol=1e-9)  # fmt: skip
     assert rex.current == pytest.approx((0.0, 0.2, 0.0))
+    # the survey line's weights: the task weights' position and linear velocity x 3 (then per hull length)
+    assert rex.state_weights == (30.0, 30.0, 30.0, 100.0, 30.0, 30.0, 0.0, 10.0, 10.0, 10.0)
+    assert blue.state_weights[:3] == pytest.approx([30.0 / (0.457 / 2.6) ** 2] * 3)
 
 
 def test_terrain_script_prints_the_table_and_the_targets(tmp_path, monkeypatch, capsys):

@@ -21,6 +21,8 @@ from ..vehicles import Vehicle
 
 # Q of the paper's task files (MT p3.9 config/tasks/*.yaml): no weight on heave velocity.
 TASK_WEIGHTS = (10.0, 10.0, 10.0, 100.0, 10.0, 10.0, 0.0, 10.0, 10.0, 10.0)
+# terrain-survey: the position and linear-velocity weights x 3, a line and an altitude held in a current
+SURVEY_LINE_WEIGHTS = (30.0, 30.0, 30.0, 100.0, 30.0, 30.0, 0.0, 10.0, 10.0, 10.0)
 START = (0.0, 0.0, -50.0)
 REFERENCE_SIZE = np.array([2.6, 1.5, 1.6])  # m, the RexROV2's hull (length, width, height)
 MAX_STEPS = 1_000_000  # control steps in one run: the result arrays stay below ~250 MB
@@ -253,6 +255,7 @@ class _BuiltIn:
     fields: tuple = ()  # other Scenario fields, (name, value)
     mission: object = None  # f(at, scale, vehicle) -> Scenario fields of a path or trajectory (duration, current, ...)
     scale_by: str = "length"
+    weights: tuple = TASK_WEIGHTS  # the stage weights Q for the RexROV2 (vehicle_state_weights scales them)
 
     def build(self, name: str, vehicle: str) -> Scenario:
         size = vehicles.load(vehicle).hull.size
@@ -268,7 +271,7 @@ class _BuiltIn:
             limits = vehicles.load(vehicle).action_limits
             fields["external_forces"] = tuple((t, tuple(np.asarray(w) * limits)) for t, w in fields["external_forces"])
         description = self.description + ("" if scale == 1.0 else f" (distances x {scale:.3g} for {vehicle})")
-        weights = vehicle_state_weights(vehicles.load(vehicle), TASK_WEIGHTS)
+        weights = vehicle_state_weights(vehicles.load(vehicle), self.weights)
         waypoints = () if self.goal is None else (make_state(at(self.goal)),)
         return Scenario(name=name, waypoints=waypoints, vehicle=vehicle, obstacles=obstacles,
                         description=description, switch_distance=0.5 * scale, state_weights=weights,
@@ -407,6 +410,7 @@ SCENARIOS: dict[str, _BuiltIn] = {
         None,
         mission=_terrain_survey,
         scale_by="size",
+        weights=SURVEY_LINE_WEIGHTS,
     ),
     "harbour": _BuiltIn(
         "to a goal 2 m under a pier's deck, between its piles, beside a quay wall, over a sloping bottom (meshes)",
