@@ -382,6 +382,37 @@ def test_a_path_flown_through_the_bottom_is_not_completed():
     assert hit["cross_track_rms_error"] == clean["cross_track_rms_error"]
 
 
+def test_the_pid_baselines_hold_the_altitude_over_the_seafloor_under_them():
+    """With an altitude, line-of-sight guidance aims the pose controller at the hull's bottom that
+    high above the seafloor under the vehicle (a DVL's altitude hold), horizontally along a path."""
+    from warp_mppi.control import PID
+    from warp_mppi.control.los import LineOfSight
+    from warp_mppi.experiments import make_controller
+
+    slope = Seafloor(np.array([[-62.0, -52.0]] * 2), origin=(-10.0, -10.0), cell=20.0)  # dz/dx = 0.5
+    pid = PID(GOAL, rexrov2().action_limits, dt=0.1)
+    los = LineOfSight(pid, hull_length=2.6, dt=0.1, seafloor=slope, altitude=3.0, bottom_depth=0.8)
+    los.set_goal(GOAL)
+    x = START.copy()
+    x[0] = 2.0  # h(2, 0) = -56 m
+    los.command(x)
+    assert pid.goal[2] == pytest.approx(-56.0 + 0.8 + 3.0) and pid.goal[0] == GOAL[0]
+    np.testing.assert_array_equal(los.goal, GOAL)
+    los.set_altitude(None)  # the goal's own depth again
+    los.command(x)
+    assert pid.goal[2] == GOAL[2] and los.altitude is None
+    with pytest.raises(ValueError, match="needs a seafloor"):
+        LineOfSight(pid, hull_length=2.6, dt=0.1, altitude=3.0)
+    sc = get_scenario("terrain-survey")
+    ctl = make_controller("pid", sc)
+    x = sc.start.copy()
+    x[:2] += [3.0, 0.4]  # on the first leg, 0.4 m to its left, the start's depth
+    ctl.command(x)
+    want = sc.seafloor.height(x[0], x[1]) + 0.8 + 2.0
+    assert ctl.altitude == 2.0 and ctl.inner.goal[2] == pytest.approx(want)
+    assert ctl.inner.goal[0] > x[0] and ctl.inner.goal[1] < x[1]  # ahead, back towards the line
+
+
 def test_least_altitude_of_a_level_body_over_a_slope():
     """Over the plane z = -50 + 0.5 x, a level sphere of radius 1 (with its margin) 0.4 m below and
     0.6 m ahead of the reference point touches when the point is h(x) + 0.3 + 1.118 + 0.4 up."""

@@ -27,15 +27,24 @@ On a :class:`~warp_mppi.reference.Trajectory` the aim point is the trajectory's 
 clock plus ``lead`` metres along its direction of travel, the lead adapted by the along-track
 position error (lead' = k_lead e_along) so that the controller keeps pace without a feed-forward.
 Goals pass straight to the pose controller.
+
+With a seafloor and an ``altitude`` (terrain following) the guidance is horizontal (the path, the
+trajectory and the vehicle's position flattened onto z = 0, as the path metrics are) and the aim's
+depth, a goal's too, is an altitude hold's: the hull's bottom ``altitude`` above the seafloor under
+the vehicle's present position (z_aim = h(x, y) + bottom_depth + altitude), what a DVL or altimeter
+under the hull measures; a pose controller behind it has no map of the terrain ahead.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+import dataclasses
+
 from .. import checks
 from ..reference import Path, Trajectory, end_state
 from ..state import make_state, rotation_matrix
+from ..terrain import check_altitudes, check_seafloor
 
 
 class LineOfSight:
@@ -50,10 +59,16 @@ class LineOfSight:
         integral_gain: sigma (>= 0).
         lead_time: tau_lead (s, > 0) of the speed-holding lead.
         lead_gain: k_lead (1/s, >= 0) of a trajectory's lead.
+        seafloor: a :class:`~warp_mppi.terrain.Seafloor` for the altitude hold, or None.
+        altitude: with a seafloor, the height (m, > 0) of the hull's bottom above it to hold instead
+            of the reference's depth, or None (:meth:`set_altitude`).
+        bottom_depth: depth (m) of the hull's bottom below the reference point
+            (:func:`~warp_mppi.terrain.hull_bottom_depth`).
     """
 
     def __init__(self, inner, *, hull_length: float, dt: float, lookahead: float | None = None,
-                 integral_gain: float = 0.2, lead_time: float = 5.0, lead_gain: float = 1.0):  # fmt: skip
+                 integral_gain: float = 0.2, lead_time: float = 5.0, lead_gain: float = 1.0, seafloor=None,
+                 altitude=None, bottom_depth: float = 0.0):  # fmt: skip
         self.inner = inner
         self.hull_length = checks.positive("hull_length (m)", hull_length)
         self.dt = checks.positive("dt (s)", dt)
@@ -62,8 +77,26 @@ class LineOfSight:
         self.lead_time = checks.positive("lead_time (s)", lead_time)
         self.lead_gain = checks.number("lead_gain (1/s)", lead_gain, low=0.0)
         self.action_limits = inner.action_limits
+        self.seafloor = check_seafloor(seafloor)
+        self.bottom_depth = checks.number("bottom_depth (m)", bottom_depth, low=-1e3, high=1e3)
         self.reference: Path | Trajectory | None = None
+        self._flat_path: Path | None = None
+        self._goal = np.asarray(inner.goal, dtype=float)
+        self.set_altitude(altitude)
         self.reset()
+
+    def set_altitude(self, altitude) -> None:
+        """Hold the hull's bottom ``altitude`` (m above the seafloor, > 0) from the next command, or
+        the reference's depth (None); needs a seafloor."""
+        a = float(check_altitudes(altitude, 1, self.seafloor)[0])
+        self._altitude = a if np.isfinite(a) else None
+        if self.reference is None:  # a goal: its own depth until the next command says otherwise
+            self.inner.set_goal(self._goal)
+
+    @property
+    def altitude(self) -> float | None:
+        """The altitude (m, of the hull's bottom) held above the seafloor, None for the reference's depth."""
+        return self._altitude
 
     @property
     def info(self):
@@ -71,8 +104,8 @@ class LineOfSight:
 
     @property
     def goal(self) -> np.ndarray:
-        """(13,) the goal: the end of the path or trajectory at rest (its last yaw), else the inner controller's."""
-        return self.inner.goal if self.reference is None else end_state(self.reference)
+        """(13,) the goal: the end of the path or trajectory at rest (its last yaw), else the one set."""
+        return self._goal.copy() if self.reference is None else end_state(self.reference)
 
     def reset(self) -> None:
         """Restart the progress, the integral states, the lead and the inner controller."""
@@ -87,11 +120,13 @@ class LineOfSight:
         """Go to a goal state: the inner controller's own task."""
         self.reference = None
         self.inner.set_goal(goal)
+        self._goal = np.asarray(self.inner.goal, dtype=float)
 
     def set_path(self, path: Path) -> None:
         if not isinstance(path, Path):
             raise TypeError(f"path must be a warp_mppi.reference.Path, got {type(path).__name__}")
         self.reference = path
+        self._flat_path = dataclasses.replace(path, points=path.points * [1.0, 1.0, 0.0])
         self.reset()
 
     def set_trajectory(self, trajectory: Trajectory) -> None:
@@ -104,10 +139,22 @@ class LineOfSight:
         """The inner controller's wrench (6,) towards this command's aim point."""
         x = checks.state(state)
         ref = self.reference
+        follow = self._altitude is not None
+        view = x.copy()
+        if follow:  # horizontal guidance: the vehicle flattened as the path is
+            view[2] = 0.0
+        goal = None
         if isinstance(ref, Path):
-            self.inner.set_goal(self._path_aim(ref, x))
+            goal = self._path_aim(self._flat_path if follow else ref, view)
         elif isinstance(ref, Trajectory):
-            self.inner.set_goal(self._trajectory_aim(ref, x))
+            goal = self._trajectory_aim(ref, view, flat=follow)
+        elif follow:
+            goal = self._goal.copy()
+        if follow:
+            goal[2] = float(self.seafloor.height(x[0], x[1])) + self.bottom_depth + self._altitude
+            self.aim = goal[:3].copy()
+        if goal is not None:
+            self.inner.set_goal(goal)
         return self.inner.command(x)
 
     def _path_aim(self, path: Path, x: np.ndarray) -> np.ndarray:
@@ -136,9 +183,11 @@ class LineOfSight:
         yaw = path.yaw_at(s)
         return make_state(aim, (0.0, 0.0, np.sin(0.5 * yaw), np.cos(0.5 * yaw)))
 
-    def _trajectory_aim(self, traj: Trajectory, x: np.ndarray) -> np.ndarray:
+    def _trajectory_aim(self, traj: Trajectory, x: np.ndarray, flat: bool = False) -> np.ndarray:
         c = self.clock
         here, ahead = traj.position_at(c), traj.position_at(c + self.dt)
+        if flat:
+            here, ahead = here * [1.0, 1.0, 0.0], ahead * [1.0, 1.0, 0.0]
         velocity = (ahead - here) / self.dt
         speed = float(np.linalg.norm(velocity))
         aim = here

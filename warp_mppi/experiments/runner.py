@@ -17,6 +17,7 @@ from ..record import Recorder
 from ..reference import Path
 from ..sim import Simulator
 from ..state import axis_errors
+from ..terrain import hull_bottom_depth
 from .metrics import altitude_metrics, compute_metrics, reference_metrics
 from .results import Result
 from .scenario import Scenario, get_scenario
@@ -32,7 +33,8 @@ def make_controller(name: str, scenario: Scenario, *, config: MPPIConfig | None 
     scenario's task weights and period unless ``config`` is given. All take the vehicle's action limits;
     the PIDs take the ``gains`` preset for the vehicle (:func:`~warp_mppi.control.pid.gains_for`) and,
     on a path or trajectory, integral line-of-sight guidance in front
-    (:class:`~warp_mppi.control.los.LineOfSight`).
+    (:class:`~warp_mppi.control.los.LineOfSight`), which with the scenario's ``altitude`` guides
+    horizontally and holds the altitude over the seafloor under the vehicle.
     """
     goal = scenario.waypoints[0]
     if name == "mppi":
@@ -48,7 +50,11 @@ def make_controller(name: str, scenario: Scenario, *, config: MPPIConfig | None 
             ctl = CascadePID(goal, plant.action_limits, gains=cascade, dt=scenario.control_period)
         else:
             raise ValueError(f"controller must be one of {', '.join(CONTROLLERS)}; got {name!r}")
-        if scenario.reference is not None:
+        if scenario.altitude is not None:  # terrain following: horizontal guidance and an altitude hold
+            ctl = LineOfSight(ctl, hull_length=float(plant.hull.size[0]), dt=scenario.control_period,
+                              seafloor=scenario.seafloor, altitude=scenario.altitude,
+                              bottom_depth=hull_bottom_depth(plant.hull))  # fmt: skip
+        elif scenario.reference is not None:
             ctl = LineOfSight(ctl, hull_length=float(plant.hull.size[0]), dt=scenario.control_period)
     set_mission(ctl, scenario)
     return ctl

@@ -204,8 +204,8 @@ CONTROLLER = (
           "the shift of an .xyz or GeoTIFF's coordinates; [] = the file's", lengths=(2,)),
     Param("seafloor_cell", None, "float", "heightmap spacing (m) of a .npy/.npz, or the grid of scattered .xyz "
           "points (default: the file's)", at_least(0.0, strict=True)),
-    Param("altitude", None, "float", "hold this height (m) above the seafloor instead of the goal's or path's "
-          "depth (default: off)", at_least(0.0, strict=True)),
+    Param("altitude", None, "float", "hold the hull's bottom this height (m) above the seafloor instead of the "
+          "goal's or path's depth (default: off)", at_least(0.0, strict=True)),
     Param("world_frame", "world", "str", "frame_id the odometry pose, the goal and the obstacles must be in", frame),
     Param("base_frame", "rexrov/base_link", "str", "frame_id of the published wrench", frame),
     Param("frame_convention", "enu_flu", "str", "enu_flu (REP-103) or ned_frd (world NED, body FRD) for the "
