@@ -325,7 +325,7 @@ def test_terrain_script_prints_the_table_and_the_targets(tmp_path, monkeypatch, 
 
     assert run_script("terrain.py", [*SHORT, "--out", str(tmp_path)], monkeypatch) == 0
     text = (tmp_path / "terrain_rexrov2.md").read_text()
-    assert "| terrain-survey | 0 |" in text and "| harbour |" in text
+    assert "| terrain-survey | mppi | 0 |" in text and "| harbour | mppi |" in text
     assert "altitude rms <= 0.3 m:" in text and "final error <= 0.05 m:" in text
 
 
