@@ -174,8 +174,10 @@ def test_bake_grid_command_writes_the_grid_a_scenario_would_bake_and_never_overw
     assert "exists; pass --force" in capsys.readouterr().err and grid.read_bytes() == before
     assert cli.main([*args[:-2], "--yaw", "0", "--force", "--cell", "0.5"]) == 0
     assert load_distance_grid(grid).cell == 0.5
-    for bad, word in ((["--out", str(tmp_path / "g.npy")], "must end in .npz"), (["--out", str(tmp_path / "g.npz"), "--scale", "0"], "--scale"),
-                      (["--out", str(tmp_path / "no" / "g.npz")], "does not exist")):  # fmt: skip
+    bad_args = ((["--out", str(tmp_path / "g.npy")], "must end in .npz"),
+                (["--out", str(tmp_path / "g.npz"), "--scale", "0"], "--scale"),
+                (["--out", str(tmp_path / "no" / "g.npz")], "does not exist"))  # fmt: skip
+    for bad, word in bad_args:
         assert cli.main([*args[:2], *args[4:], *bad]) == 2
         assert word in capsys.readouterr().err
     assert cli.main(["bake-grid", str(tmp_path / "none.stl"), "--out", str(tmp_path / "g.npz")]) == 2

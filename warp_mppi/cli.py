@@ -117,8 +117,10 @@ def _parser() -> Parser:
                         "padding, as a scenario with this vehicle bakes them (default rexrov2)")  # fmt: skip
     b.add_argument("--position", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("X", "Y", "Z"),
                    help="where the mesh is placed (m, world ENU), as the scenario's position (default 0 0 0)")
-    b.add_argument("--yaw", type=float, default=0.0, help="rotation about z (degrees), as the scenario's yaw (default 0)")
-    b.add_argument("--scale", type=positive_float, default=1.0, help="scale factor, as the scenario's scale (default 1)")
+    b.add_argument("--yaw", type=float, default=0.0,
+                   help="rotation about z (degrees), as the scenario's yaw (default 0)")
+    b.add_argument("--scale", type=positive_float, default=1.0,
+                   help="scale factor, as the scenario's scale (default 1)")
     b.add_argument("--cell", type=positive_float, default=None, metavar="M",
                    help="grid spacing (m; default: a quarter of the vehicle's smallest collision sphere)")
     b.add_argument("--padding", type=positive_float, default=None, metavar="M",

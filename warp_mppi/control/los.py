@@ -37,9 +37,9 @@ under the hull measures; a pose controller behind it has no map of the terrain a
 
 from __future__ import annotations
 
-import numpy as np
-
 import dataclasses
+
+import numpy as np
 
 from .. import checks
 from ..reference import Path, Trajectory, end_state

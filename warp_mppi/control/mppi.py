@@ -1589,8 +1589,9 @@ class MPPIBatch(_MPPIBase):
         smoothing: E entries of (window, order), "auto" or None, or None for ``config.smoothing``
             everywhere.
         seafloor: a :class:`~warp_mppi.terrain.Seafloor` shared by every environment, or None.
-        altitude: with a seafloor, the hull bottom's height above it to hold (m, see :class:`MPPIController`): one
-            value for all, (E,) values with None or NaN for environments that keep their depth, or None.
+        altitude: with a seafloor, the hull bottom's height above it to hold (m, see
+            :class:`MPPIController`): one value for all, (E,) values with None or NaN for
+            environments that keep their depth, or None.
         target_ess: (E,) ESS target per environment (a fraction of K in (0, 1], the temperature
             adapted as ``temperature_mode="ess"``; 0: the fixed temperature), or None (the config's).
         noise_correlation: (E,) or (E, 6) noise correlation per environment (in [0, 0.999]), or None.

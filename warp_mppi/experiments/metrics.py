@@ -142,10 +142,11 @@ def reference_metrics(scenario, hull_length: float, t: np.ndarray, states: np.nd
     so every segment was traversed in order (the tracker never skips ahead), and the hull touched
     nothing on the way (``touched``: (N+1,) bools, the states in which it touched an obstacle or the
     seafloor, or None): a vehicle that flew through the bottom has not flown the path;
-    ``time_to_complete`` (s, None if not). ``reference_rms_error`` (m, trajectories): position against the timed reference.
-    ``position_rms_error`` (m): position against the final goal over the whole run, for goals
-    (station keeping); None with a path or trajectory. With an ``altitude`` (terrain following) the
-    depth is the seabed's business: the path metrics are measured in the horizontal plane.
+    ``time_to_complete`` (s, None if not). ``reference_rms_error`` (m, trajectories): position
+    against the timed reference. ``position_rms_error`` (m): position against the final goal over
+    the whole run, for goals (station keeping); None with a path or trajectory. With an ``altitude``
+    (terrain following) the depth is the seabed's business: the path metrics are measured in the
+    horizontal plane.
     """
     ref = scenario.reference
     goal = scenario.waypoints[-1][:3]

@@ -70,7 +70,7 @@ class Scenario:
             or None for open water; the start must have the whole hull above it.
         altitude: with a seafloor, the height (m, > 0) of the hull's bottom above it that the
             controller holds instead of the reference's depth (terrain following), or None. The PID
-            baselines ignore it.
+            baselines hold it over the seafloor under them (:class:`~warp_mppi.control.los.LineOfSight`).
         description: one line for ``warp-mppi list``.
     """
 
