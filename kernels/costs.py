@@ -33,7 +33,7 @@ class CostWeights:
     terminal_twist: wp.spatial_vector
     stage_tilt: float  # weight of |up(q) - up(q_goal)|^2, the tilt from the goal's, in the stage cost
     braking_force: wp.vec3  # per body axis (N): the force :func:`stopping_point` brakes with
-    braking: float  # 1: the terminal pose error is taken at :func:`stopping_point`; 0: at the state
+    braking: float  # 1: the terminal position error is taken at :func:`stopping_point`; 0: at the state
 
 
 @wp.func
@@ -90,7 +90,7 @@ def braking_distance(v: float, mass: float, force: float, d_lin: float, d_quad: 
 def stopping_point(model: VehicleModel, x: vec13, w: CostWeights):
     """Where the vehicle in state ``x`` comes to rest if each linear body axis brakes at once with
     ``w.braking_force`` against the model's drag (:func:`braking_distance`, axes decoupled, attitude
-    held): the position the terminal cost scores with ``w.braking`` = 1, so that a horizon which ends
+    held): the position :func:`terminal_cost` scores with ``w.braking`` = 1, so that a horizon which ends
     short of the goal, or at it, at a speed the vehicle cannot shed in time costs what it would
     overshoot by (a cost-to-go the plain terminal position misses when the horizon is shorter than the
     time to stop)."""
@@ -104,7 +104,7 @@ def stopping_point(model: VehicleModel, x: vec13, w: CostWeights):
         braking_distance(nu[1], m[1], f[1], dl[1], dq[1]),
         braking_distance(nu[2], m[2], f[2], dl[2], dq[2]),
     )
-    return state_position(x) + w.braking * wp.quat_rotate(state_quat(x), s)
+    return state_position(x) + wp.quat_rotate(state_quat(x), s)
 
 
 @wp.func

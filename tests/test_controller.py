@@ -417,6 +417,8 @@ BAD_CONFIG = [
     ({"vehicle_radius": -1.0}, ValueError, "vehicle_radius"),
     ({"collision_margin": -0.1}, ValueError, r"collision_margin \(m\) must be a finite number >= 0"),
     ({"collision_margin": float("nan")}, ValueError, "collision_margin"),
+    ({"tilt_weight": -1.0}, ValueError, r"tilt_weight must be a finite number >= 0"),
+    ({"terminal_braking": "yes"}, TypeError, "terminal_braking"),
     ({"seed": -3}, ValueError, "seed"),
 ]
 
