@@ -19,7 +19,7 @@ from warp_mppi.experiments import SCENARIOS, get_scenario
 from warp_mppi.experiments.study import (
     add_batch_arguments, emit, main_guard, markdown_table, positive_int, positive_float, run_study, script_parser,
 )  # fmt: skip
-from warp_mppi.experiments.tuning import OBJECTIVE_WEIGHTS, objective, objective_terms
+from warp_mppi.experiments.tuning import OBJECTIVE_WEIGHTS, objective, objective_terms, run_figures
 
 VARIANTS = ("default", "ess", "coloured")
 
@@ -54,11 +54,11 @@ def main(argv=None) -> int:
     for case, r in done:
         sc = scenarios[case["scenario_name"]]
         terms = objective_terms(r, sc, limits)
-        m = r.metrics
-        error = m["final_error"] if sc.reference is None else m["cross_track_rms_error"]  # None: never measured
+        f = run_figures(r, sc, limits)
+        error = f["error"]  # None: never measured
         per.setdefault((case["scenario_name"], case["label"]), []).append(
-            [objective(terms, OBJECTIVE_WEIGHTS), terms["time"] * sc.duration, np.nan if error is None else error,
-             m["energy"] / 1e3, float(int(m.get("collisions") or 0) > 0 or r.error is not None)])  # fmt: skip
+            [objective(terms, OBJECTIVE_WEIGHTS), f["time"], np.nan if error is None else error,
+             r.metrics["energy"] / 1e3, float(f["collided"])])  # fmt: skip
     wins = dict.fromkeys(VARIANTS, 0)
     for t in args.tasks:
         means = {v: _mean(per[(t, v)]) for v in VARIANTS}

@@ -12,7 +12,7 @@ from scripts import SHORT, run_script
 
 from warp_mppi import cli
 from warp_mppi.control import MPPIBatch, MPPIConfig, MPPIController
-from warp_mppi.experiments import get_scenario, prepare_case
+from warp_mppi.experiments import Result, get_scenario, prepare_case
 from warp_mppi.obstacles import Sphere
 from warp_mppi.state import make_goal
 
@@ -192,6 +192,38 @@ def _trial_states(folder):
     study = optuna.load_study(study_name="warp-mppi-tune",
                               storage=JournalStorage(JournalFileBackend(str(folder / "study.log"))))  # fmt: skip
     return [t.state.name for t in study.trials]
+
+
+def _result(scenario, metrics, states) -> Result:
+    n = len(states) - 1
+    limits = scenario.controller_vehicle().action_limits
+    return Result(scenario=scenario.name, controller="mppi", vehicle=VEHICLE, buoyancy=None,
+                  time=np.linspace(0.0, scenario.duration, n + 1), states=states,
+                  commands=np.tile(0.5 * np.asarray(limits), (n, 1)), thrusts=np.zeros((n, 8)), cost=np.zeros(n),
+                  ess=np.zeros(n), compute_ms=np.zeros(n), goal_index=np.zeros(n, dtype=int), metrics=metrics)  # fmt: skip
+
+
+def test_the_objective_counts_a_paths_delay_past_its_schedule_and_a_goals_time():
+    from warp_mppi.experiments.tuning import objective_terms, run_figures
+
+    survey = get_scenario("survey", vehicle=VEHICLE)
+    limits = survey.controller_vehicle().action_limits
+    hull = survey.plant_vehicle().hull.size[0]
+    schedule = survey.path.length / survey.path.speed  # the path at its speed: no configuration completes sooner
+    span = survey.duration - schedule
+    states = np.tile(np.asarray(survey.start, dtype=float), (11, 1))
+    for done, tau in ((schedule - 0.3, 0.0), (schedule + 0.25 * span, 0.25), (None, 1.0)):
+        metrics = {"time_to_complete": done, "cross_track_rms_error": 0.02, "collisions": 0}
+        terms = objective_terms(_result(survey, metrics, states), survey, limits)
+        assert terms == pytest.approx({"time": tau, "error": 0.02 / hull, "effort": 0.5, "collision": 0.0})
+    figures = run_figures(_result(survey, {"time_to_complete": None, "collisions": 1}, states), survey, limits)
+    assert figures == {"time": survey.duration, "scheduled": pytest.approx(schedule), "error": None,
+                       "effort": pytest.approx(0.5), "collided": True}  # fmt: skip
+    forward = get_scenario("forward", vehicle=VEHICLE)
+    goal = np.asarray(forward.waypoints[-1], dtype=float)
+    states = np.array([forward.start] * 8 + [goal] * 3, dtype=float)  # at the goal from the 9th of 11 samples
+    terms = objective_terms(_result(forward, {"final_error": 0.01, "collisions": 0}, states), forward, limits)
+    assert terms == pytest.approx({"time": 0.8, "error": 0.01 / hull, "effort": 0.5, "collision": 0.0})
 
 
 def test_tune_writes_the_best_configuration_a_report_and_a_study_that_resumes(tmp_path, capsys):

@@ -10,10 +10,13 @@ drawn once per generation (the other trials of the generation are enqueued with 
 
 Objective of a trial (minimised): the mean over its scenarios and seeds of
 
-    J = w_time t / t_run + w_error e / L + w_effort mean_t,i |u_i| / u_max,i + w_collision [hull touched or run failed]
+    J = w_time tau + w_error e / L + w_effort mean_t,i |u_i| / u_max,i + w_collision [hull touched or run failed]
 
-with t the time to the goal (the first time within the scenario's ``switch_distance`` of the last
-waypoint) or to complete the path or trajectory, t_run the run's duration (t = t_run if never), e
+with tau = t / t_run for a goal, t the time to it (the first time within the scenario's
+``switch_distance`` of the last waypoint) and t_run the run's duration (t = t_run if never); for a
+path or trajectory, whose reference keeps its own schedule t_s (length / speed, the last time),
+tau = (t - t_s) / (t_run - t_s) in [0, 1], t the time to complete it: the delay, since no
+configuration completes it before its schedule; e
 the final position error (goals) or the cross-track RMS error (paths, trajectories), L the hull
 length, u the commanded wrench and u_max the action limits; weights :data:`OBJECTIVE_WEIGHTS`.
 
@@ -243,13 +246,17 @@ def _plain(v):
 # -- objective ---------------------------------------------------------------------------------------------
 
 
-def objective_terms(result: Result, scenario: Scenario, action_limits) -> dict:
-    """The terms of J (see the module docstring) of one run."""
+def run_figures(result: Result, scenario: Scenario, action_limits) -> dict:
+    """What J is made of, in the run's own units: ``time`` (s) to the goal or to complete the path or
+    trajectory (the run's duration if never), ``scheduled`` (s) the reference's own time (a path's
+    length over its speed, a trajectory's last time; None for a goal), ``error`` (m) the final
+    position error or the cross-track RMS error (None when never measured), ``effort`` the mean over
+    steps and axes of |u| / u_max and ``collided`` (the hull touched an obstacle or the run failed)."""
     m = result.metrics
     duration = scenario.duration
-    hull = float(scenario.plant_vehicle().hull.size[0])
     failed = result.error is not None or len(result.commands) == 0
-    if scenario.reference is None:
+    ref = scenario.reference
+    if ref is None:
         dist = np.linalg.norm(result.states[:, :3] - scenario.waypoints[-1][:3], axis=1)
         inside = np.flatnonzero(dist < scenario.switch_distance)
         t = float(result.time[inside[0]]) if len(inside) else duration
@@ -258,10 +265,29 @@ def objective_terms(result: Result, scenario: Scenario, action_limits) -> dict:
         t = m.get("time_to_complete")
         t = duration if t is None else float(t)
         error = m.get("cross_track_rms_error")
-    error = hull * 10.0 if error is None or not np.isfinite(error) else float(error)  # never measured: 10 lengths
+    error = None if error is None or not np.isfinite(error) else float(error)
     effort = (float(np.mean(np.abs(result.commands) / np.asarray(action_limits))) if len(result.commands) else 1.0)
-    collided = failed or int(m.get("collisions") or 0) > 0
-    return {"time": min(t, duration) / duration, "error": error / hull, "effort": effort, "collision": float(collided)}
+    return {"time": min(t, duration), "scheduled": None if ref is None else float(ref.duration), "error": error,
+            "effort": effort, "collided": failed or int(m.get("collisions") or 0) > 0}
+
+
+def objective_terms(result: Result, scenario: Scenario, action_limits) -> dict:
+    """The terms of J (see the module docstring) of one run. The time term of a goal is t / t_run; that
+    of a path or trajectory, whose reference moves at its own schedule (no configuration completes it
+    sooner), the delay past the schedule t_s over the time the run leaves after it:
+    (t - t_s) / (t_run - t_s), clipped to [0, 1] (1 when the run is no longer than the schedule and
+    does not complete)."""
+    f = run_figures(result, scenario, action_limits)
+    duration = scenario.duration
+    hull = float(scenario.plant_vehicle().hull.size[0])
+    if f["scheduled"] is None:
+        time_term = f["time"] / duration
+    elif duration > f["scheduled"]:
+        time_term = float(np.clip((f["time"] - f["scheduled"]) / (duration - f["scheduled"]), 0.0, 1.0))
+    else:
+        time_term = 1.0 if f["time"] >= duration else 0.0
+    error = 10.0 if f["error"] is None else f["error"] / hull  # never measured: 10 lengths
+    return {"time": time_term, "error": error, "effort": f["effort"], "collision": float(f["collided"])}
 
 
 def objective(terms: dict, weights: dict) -> float:
@@ -281,7 +307,10 @@ class TuneResult:
         best_config: its MPPIConfig (at the search's K); default_config: the defaults' (same K).
         trials: finished trials of the study; wall_s: seconds of this call (the held-out check included).
         held_out: {"default": [J per run], "best": [...]} on the held-out seeds, per scenario
-            ({scenario: {"default": mean J, "best": mean J}}) in ``held_out_by_scenario``.
+            ({scenario: {"default": mean J, "best": mean J}}) in ``held_out_by_scenario``, and what
+            they are made of in ``held_out_figures`` ({scenario: {"default": {...}, "best": {...}}}: the
+            means of :func:`run_figures` over the seeds, ``error`` over the runs that measured one,
+            ``collided`` the count).
         importances: Optuna's parameter importances ({name: share}), {} when it cannot tell.
         files: the paths written (best, report, storage).
     """
@@ -294,6 +323,7 @@ class TuneResult:
     wall_s: float
     held_out: dict
     held_out_by_scenario: dict
+    held_out_figures: dict
     importances: dict
     report: str
     files: dict
@@ -483,7 +513,7 @@ def tune(
     best = study.best_trial
     best_config = config_of(best.params, controller, base_q, samples, device=device, dt=dt)
     default_config = config_of({}, controller, base_q, samples, device=device, dt=dt)
-    held_out, by_scenario = {}, {}
+    held_out, by_scenario, figures = {}, {}, {}
     if held:
         k = held_out_samples if held_out_samples is not None else MPPIConfig().samples
         pair = [best_config.replace(samples=k), default_config.replace(samples=k)]
@@ -492,12 +522,14 @@ def tune(
             js = [objective(objective_terms(r, built[i // len(held)], limits), weights) for i, r in enumerate(rs)]
             held_out[name] = js
             for j, sc in enumerate(built):
-                by_scenario.setdefault(sc.name, {})[name] = float(np.mean(js[j * len(held) : (j + 1) * len(held)]))
+                runs = slice(j * len(held), (j + 1) * len(held))
+                by_scenario.setdefault(sc.name, {})[name] = float(np.mean(js[runs]))
+                figures.setdefault(sc.name, {})[name] = _mean_figures([run_figures(r, sc, limits) for r in rs[runs]])
     importances = _importances(optuna, study)
     wall = time.monotonic() - t_start  # with the checks before the trials and the held-out runs
     result = TuneResult(best_params=dict(best.params), best_value=float(best.value), best_config=best_config,
                         default_config=default_config, trials=done(), wall_s=wall, held_out=held_out,
-                        held_out_by_scenario=by_scenario, importances=importances, report="",
+                        held_out_by_scenario=by_scenario, held_out_figures=figures, importances=importances, report="",
                         files={k: str(v) for k, v in paths.items()})  # fmt: skip
     result.report = report(result, study, vehicle=vehicle, scenarios=built, space=space, weights=weights,
                            seeds=seeds, samples=samples, generation=generation, device=device, held=held,
@@ -507,6 +539,13 @@ def tune(
         files.write_text(paths["best"], best_file_text(result, vehicle, built, command), overwrite=True)
         files.write_text(paths["report"], result.report, overwrite=True)
     return result
+
+
+def _mean_figures(figures: list[dict]) -> dict:
+    errors = [f["error"] for f in figures if f["error"] is not None]
+    return {"time": float(np.mean([f["time"] for f in figures])), "scheduled": figures[0]["scheduled"],
+            "error": float(np.mean(errors)) if errors else None, "effort": float(np.mean([f["effort"] for f in figures])),
+            "collided": sum(bool(f["collided"]) for f in figures), "runs": len(figures)}  # fmt: skip
 
 
 def _distribution(optuna, spec: dict):
@@ -623,7 +662,15 @@ def report(result: TuneResult, study, *, vehicle, scenarios, space, weights, see
         rows.append(["all", float(d), float(b), f"{100 * (d - b) / d:+.1f} %"])
         lines += [f"## Best against the defaults on {len(held)} held-out seeds ({held[0]} ... {held[-1]})", "",
                   f"At K = {held_k}; improvement = (default - best) / default.", "",
-                  markdown_table(["scenario", "default J", "best J", "improvement"], rows), ""]  # fmt: skip
+                  markdown_table(["scenario", "default J", "best J", "improvement"], rows), "",
+                  "What J is made of (means over the held-out seeds): the time to the goal or to complete the "
+                  "path (its schedule in brackets), the final or cross-track RMS error, the mean |u| / limit and "
+                  "the runs that collided or failed.", "",
+                  markdown_table(["scenario", "configuration", "time (s)", "error (m)", "effort", "collided"],
+                                 [[sc, name, _time_text(f), "-" if f["error"] is None else f"{f['error']:.4f}",
+                                   f["effort"], f"{f['collided']}/{f['runs']}"]
+                                  for sc, v in result.held_out_figures.items()
+                                  for name, f in (("default", v["default"]), ("best", v["best"]))]), ""]  # fmt: skip
     default = result.default_config
     changed = [[f.name, _show(getattr(default, f.name)), _show(getattr(result.best_config, f.name))]
                for f in dataclasses.fields(MPPIConfig) if getattr(default, f.name) != getattr(result.best_config, f.name)]
@@ -642,6 +689,10 @@ def report(result: TuneResult, study, *, vehicle, scenarios, space, weights, see
               markdown_table(["trial", "J"] + list(space), [[str(t.number), t.value] + [_show(t.params.get(n)) for n in space]
                                                            for t in complete]), ""]  # fmt: skip
     return "\n".join(lines)
+
+
+def _time_text(f: dict) -> str:
+    return f"{f['time']:.2f}" + ("" if f["scheduled"] is None else f" ({f['scheduled']:.2f})")
 
 
 def _show(v) -> str:
