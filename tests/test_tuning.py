@@ -305,6 +305,26 @@ def test_an_interrupted_study_keeps_every_finished_trial(tmp_path, monkeypatch):
     assert _trial_states(tmp_path).count("COMPLETE") == 4
 
 
+def test_a_generation_runs_the_scenarios_of_one_run_length_in_one_batch(monkeypatch):
+    pytest.importorskip("optuna")
+    from warp_mppi.experiments import tuning
+
+    batches, real = [], tuning.run_batch
+
+    def recorded(scenarios, **kw):
+        batches.append(sorted({sc.name for sc in scenarios}) + [len(scenarios)])
+        return real(scenarios, **kw)
+
+    monkeypatch.setattr(tuning, "run_batch", recorded)
+    short = [get_scenario(n, vehicle=VEHICLE).replace(duration=1.0) for n in ("forward", "obstacles")]
+    survey = get_scenario("survey", vehicle=VEHICLE).replace(duration=1.5)
+    result = tuning.tune([short[0], survey, short[1]], vehicle=VEHICLE, samples=16, seeds=1, generation=2, trials=2,
+                         held_out_seeds=(1000,))  # fmt: skip
+    # 2 trials x 1 seed per scenario; the held-out check: the best and the defaults
+    assert batches == [["forward", "obstacles", 4], ["survey", 2]] * 2
+    assert list(result.held_out_by_scenario) == ["forward", "survey", "obstacles"]
+
+
 def test_shared_parameters_are_drawn_once_per_generation_and_target_ess_switches_the_mode(tmp_path):
     pytest.importorskip("optuna")
     from warp_mppi.experiments import tuning

@@ -2,8 +2,8 @@
 closed-loop batches (``warp-mppi tune``, :func:`tune`; docs/tuning.md).
 
 Each generation asks Optuna for B trials and runs them as :func:`~warp_mppi.experiments.run_batch`
-batches, one per scenario, of B x seeds environments (on a Ray cluster with ``ray``: one task per
-batch), then tells Optuna every trial's objective. The parameters of the default space
+batches of B x seeds environments per scenario, the scenarios of one run length together (on a Ray
+cluster with ``ray``: one task per scenario), then tells Optuna every trial's objective. The parameters of the default space
 (:data:`DEFAULT_SPACE`) are per-environment fields of a batch (:data:`~warp_mppi.control.mppi.PER_ENV_FIELDS`);
 ``horizon`` and ``integrator``, which the environments of a batch share, may be added: they are
 drawn once per generation (the other trials of the generation are enqueued with the same values).
@@ -366,18 +366,23 @@ def _scenarios(names: Sequence, vehicle: str, duration) -> list[Scenario]:
 
 def _run_generation(configs: list[MPPIConfig], scenarios: list[Scenario], seeds: Sequence[int], device: str,
                     ray: str | None) -> list[list[Result]]:  # fmt: skip
-    """Results [trial][scenario * len(seeds) + seed index]: one run_batch per scenario (or one Ray task)."""
+    """Results [trial][scenario * len(seeds) + seed index]: one run_batch per run length (the
+    scenarios of as many control steps run together: a batch steps until its longest run ends), or one
+    Ray task per scenario."""
     cases = [Case(sc, "mppi", cfg.replace(seed=int(s))) for sc in scenarios for cfg in configs for s in seeds]
+    per = len(configs) * len(seeds)
     if ray is not None:
         from .cluster import run_on_ray  # Ray imported only here
 
-        results = run_on_ray(ray, cases, device=device, batch_size=len(configs) * len(seeds))
+        results = run_on_ray(ray, cases, device=device, batch_size=per)
     else:
-        results = []
-        per = len(configs) * len(seeds)
-        for j in range(len(scenarios)):
-            chunk = cases[j * per : (j + 1) * per]
-            results += run_batch([c.scenario for c in chunk], configs=[c.config for c in chunk], device=device)
+        results = [None] * len(cases)
+        lengths = [round(sc.duration / sc.control_period) for sc in scenarios]
+        for n in dict.fromkeys(lengths):
+            rows = [i for j, m in enumerate(lengths) if m == n for i in range(j * per, (j + 1) * per)]
+            done = run_batch([cases[i].scenario for i in rows], configs=[cases[i].config for i in rows], device=device)
+            for i, r in zip(rows, done):
+                results[i] = r
     n = len(seeds)
     out = [[] for _ in configs]
     for j in range(len(scenarios)):
