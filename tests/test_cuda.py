@@ -295,6 +295,19 @@ def test_cuda_coloured_noise_is_the_low_pass_of_the_white_draws():
     np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6)
 
 
+def test_cuda_tune_runs_generations_on_the_device(tmp_path):
+    """warp-mppi tune's path on CUDA (the H100 study's shape, tiny): two generations of batched trials with
+    per-environment temperature, noise, weights, smoothing and noise correlation, and the held-out check."""
+    pytest.importorskip("optuna")
+    from warp_mppi.experiments import tune
+
+    result = tune(["forward", "obstacles", "survey"], vehicle="bluerov2_heavy", samples=256, duration=2.0, seeds=2,
+                  generation=8, trials=16, held_out_seeds=(1000,), device=CUDA, out=tmp_path)  # fmt: skip
+    assert result.trials == 16 and np.isfinite(result.best_value)
+    assert np.all(np.isfinite(result.held_out["best"])) and np.all(np.isfinite(result.held_out["default"]))
+    assert MPPIConfig.from_file(tmp_path / "best.yaml").samples == MPPIConfig().samples
+
+
 # -- the thruster action space ---------------------------------------------------------------------------
 
 
