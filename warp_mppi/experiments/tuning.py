@@ -3,8 +3,8 @@ closed-loop batches (``warp-mppi tune``, :func:`tune`; docs/tuning.md).
 
 Each generation asks Optuna for B trials and runs them as :func:`~warp_mppi.experiments.run_batch`
 batches of B x seeds environments per scenario, the scenarios of one run length together (on a Ray
-cluster with ``ray``: one task per scenario), then tells Optuna every trial's objective. The parameters of the default space
-(:data:`DEFAULT_SPACE`) are per-environment fields of a batch (:data:`~warp_mppi.control.mppi.PER_ENV_FIELDS`);
+cluster with ``ray``: one task per scenario), then tells Optuna every trial's objective. The
+parameters of the default space (:data:`DEFAULT_SPACE`) are per-environment fields of a batch (:data:`~warp_mppi.control.mppi.PER_ENV_FIELDS`);
 ``horizon`` and ``integrator``, which the environments of a batch share, may be added: they are
 drawn once per generation (the other trials of the generation are enqueued with the same values).
 
@@ -658,7 +658,8 @@ def report(result: TuneResult, study, *, vehicle, scenarios, space, weights, see
               f"{', '.join(f'{v:.2f}' for v in _load())}).", "",
               "Objective (lower is better), the mean over scenarios and seeds of "
               "J = " + " + ".join(f"{w:g} {k}" for k, w in weights.items()) +
-              " (time to goal or completion / run time, final or cross-track error / hull length, mean |u| / limit, "
+              " (time to goal / run time, or a path's delay past its schedule / the time the run leaves after it; final "
+              "or cross-track error / hull length; mean |u| / limit; "
               "collision or failure); docs/tuning.md.", ""]  # fmt: skip
     if held:
         d, b = np.mean(result.held_out["default"]), np.mean(result.held_out["best"])
