@@ -325,6 +325,27 @@ def test_a_generation_runs_the_scenarios_of_one_run_length_in_one_batch(monkeypa
     assert list(result.held_out_by_scenario) == ["forward", "survey", "obstacles"]
 
 
+def test_each_scenario_keeps_its_own_task_weights_under_the_factors(monkeypatch, tmp_path):
+    pytest.importorskip("optuna")
+    from warp_mppi.experiments import tuning
+
+    seen, real = {}, tuning.run_batch
+
+    def recorded(scenarios, configs, **kw):
+        for sc, c in zip(scenarios, configs):
+            seen.setdefault(sc.name, set()).add(tuple(c.state_weights))
+        return real(scenarios, configs=configs, **kw)
+
+    monkeypatch.setattr(tuning, "run_batch", recorded)
+    forward = get_scenario("forward", vehicle=VEHICLE).replace(duration=1.0)
+    back = get_scenario("back", vehicle=VEHICLE).replace(duration=1.0)
+    back = back.replace(state_weights=tuple(3.0 * np.asarray(back.state_weights)))  # as terrain-survey's own
+    tuning.tune([forward, back], vehicle=VEHICLE, samples=16, seeds=1, generation=1, trials=1, held_out_seeds=(),
+                out=tmp_path)  # the one trial: the defaults  # fmt: skip
+    assert seen == {"forward": {tuple(forward.state_weights)}, "back": {tuple(back.state_weights)}}
+    assert "the scenarios' task weights differ" in (tmp_path / "best.yaml").read_text()
+
+
 def test_shared_parameters_are_drawn_once_per_generation_and_target_ess_switches_the_mode(tmp_path):
     pytest.importorskip("optuna")
     from warp_mppi.experiments import tuning

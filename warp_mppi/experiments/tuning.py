@@ -364,13 +364,15 @@ def _scenarios(names: Sequence, vehicle: str, duration) -> list[Scenario]:
     return out
 
 
-def _run_generation(configs: list[MPPIConfig], scenarios: list[Scenario], seeds: Sequence[int], device: str,
+def _run_generation(configs: list[list[MPPIConfig]], scenarios: list[Scenario], seeds: Sequence[int], device: str,
                     ray: str | None) -> list[list[Result]]:  # fmt: skip
-    """Results [trial][scenario * len(seeds) + seed index]: one run_batch per run length (the
-    scenarios of as many control steps run together: a batch steps until its longest run ends), or one
-    Ray task per scenario."""
-    cases = [Case(sc, "mppi", cfg.replace(seed=int(s))) for sc in scenarios for cfg in configs for s in seeds]
-    per = len(configs) * len(seeds)
+    """Results [trial][scenario * len(seeds) + seed index] of configs[scenario][trial]: one run_batch per
+    run length (the scenarios of as many control steps run together: a batch steps until its longest
+    run ends), or one Ray task per scenario."""
+    cases = [Case(sc, "mppi", cfg.replace(seed=int(s))) for sc, cfgs in zip(scenarios, configs) for cfg in cfgs
+             for s in seeds]  # fmt: skip
+    trials = len(configs[0])
+    per = trials * len(seeds)
     if ray is not None:
         from .cluster import run_on_ray  # Ray imported only here
 
@@ -384,10 +386,10 @@ def _run_generation(configs: list[MPPIConfig], scenarios: list[Scenario], seeds:
             for i, r in zip(rows, done):
                 results[i] = r
     n = len(seeds)
-    out = [[] for _ in configs]
+    out = [[] for _ in range(trials)]
     for j in range(len(scenarios)):
-        for i in range(len(configs)):
-            out[i] += results[(j * len(configs) + i) * n : (j * len(configs) + i + 1) * n]
+        for i in range(trials):
+            out[i] += results[(j * trials + i) * n : (j * trials + i + 1) * n]
     return out
 
 
@@ -499,7 +501,8 @@ def tune(
                 if shared:
                     study.enqueue_trial(shared)
                 asked.append(study.ask(distributions))
-            configs = [config_of(t.params, controller, base_q, samples, device=device, dt=dt) for t in asked]
+            configs = [[config_of(t.params, controller, sc.state_weights, samples, device=device, dt=dt) for t in asked]
+                       for sc in built]  # the factors on each scenario's own task weights
             results = _run_generation(configs, built, train_seeds, device, ray)
             values = [_score(r, built, seeds, limits, weights) for r in results]
         except BaseException:
@@ -521,7 +524,8 @@ def tune(
     held_out, by_scenario, figures = {}, {}, {}
     if held:
         k = held_out_samples if held_out_samples is not None else MPPIConfig().samples
-        pair = [best_config.replace(samples=k), default_config.replace(samples=k)]
+        pair = [[config_of(p, controller, sc.state_weights, k, device=device, dt=dt) for p in (best.params, {})]
+                for sc in built]  # fmt: skip
         res = _run_generation(pair, built, held, device, ray)
         for name, rs in (("best", res[0]), ("default", res[1])):
             js = [objective(objective_terms(r, built[i // len(held)], limits), weights) for i, r in enumerate(rs)]
@@ -623,6 +627,9 @@ def best_file_text(result: TuneResult, vehicle: str, scenarios: list[Scenario], 
             f"# {result.trials} trials, objective {result.best_value:.4f} (training seeds); see report.md"]  # fmt: skip
     if command:
         head.append(f"# command: {command}")
+    if len({tuple(s.state_weights) for s in scenarios}) > 1:
+        head.append(f"# the scenarios' task weights differ: the study scaled each scenario's own; the weights here "
+                    f"are {scenarios[0].name}'s scaled (report.md gives the factors)")  # fmt: skip
     body = yaml.safe_dump(config_fields(result.best_config), sort_keys=False, default_flow_style=None)
     return "\n".join(head) + "\n" + body
 
