@@ -1,34 +1,49 @@
 """Online estimate of each thruster's health from what the vehicle did against what was commanded.
 
-Method (one estimator per environment, run on the host at every command, NumPy):
+Method (one estimator per environment, run on the host at every command, NumPy): a Kalman filter of
+the health and a bias, and a test that lets the health jump only when the data reject "no change".
 
-Over one control period dt the measured body velocity is the prediction model's, one integrator step
-from the previous measured state x_k-1 under the wrench the thrusters delivered, linearised about the
-wrench ``tau_c = B diag(h_k-1) fbar`` the current estimate expects:
-``nu_k = nu(x_k-1, tau_c) + J (B diag(fbar) h - tau_c) + b + noise``, with ``J = d nu / d tau``
-(6 x 6, by finite differences of the model step), ``B`` the allocation matrix, ``fbar`` the mean
-thrust each thruster was commanded to deliver over the period (its first-order lag from the thrust
-of the period before, as the plant's thrusters respond), ``h`` the health (0 failed ... 1 healthy)
-and ``b`` (6) what else the model lacks (a current, a buoyancy or damping error; slowly varying).
-With y = nu_k - nu(x_k-1, tau_c) + J tau_c and the regressor ``Phi = [J B diag(fbar) | I_6]``
-(6 x (n + 6)), theta = [h; b] minimises
+**Measurement model.** Over one control period dt the measured body velocity is the prediction
+model's, one integrator step from the previous measured state x_k-1 under the wrench the thrusters
+delivered, linearised about the wrench ``tau_c = B diag(h_k-1) fbar`` the current estimate expects:
 
-    sum_j lambda^(k-j) |y_j - Phi_j theta|^2 + rho |D (theta - theta_k-1)|^2,
+    y_k = nu_k - nu(x_k-1, tau_c) + J tau_c = Phi_k theta + v_k,   Phi_k = [J B diag(fbar) | I_6],
 
-an exponentially weighted least squares (forgetting factor lambda = 1 - dt / time_constant), started
-from "all healthy, no bias" weighted as ``START_WEIGHT`` (10) periods of full-range commands (and
-forgotten as they are), whose second term holds theta where the data say nothing: ``D = diag(s_i)`` with s_i the velocity change a
-full-range command of thruster i makes in one period (and the bias's scale for b), so that
-rho = ``prior_weight`` weighs "no change" as much as ``prior_weight`` periods of commands at full range
-would. It is solved at every period from the accumulated normal equations
-``A <- lambda A + Phi^T Phi``, ``g <- lambda g + Phi^T y``: theta = (A + rho D^2)^-1 (g + rho D^2 theta_k-1),
-h clipped to [0, 1].
+``theta = [h; b]``: ``h`` (n) the health (0 failed ... 1 healthy) and ``b`` (6) what else the model
+lacks over a period (a current, a buoyancy error; slowly varying); ``J = d nu / d tau`` (6 x 6, by
+finite differences of the model step), ``B`` the allocation matrix and ``fbar`` the mean thrust each
+thruster was commanded to deliver over the period (its first-order lag from the thrust of the period
+before, as the plant's thrusters respond).
+
+**Innovation noise.** ``v_k ~ N(0, R_k)``, ``R_k = diag(r_k) + diag((epsilon J tau_c)^2)``: ``r`` is the
+measurement noise of the velocity difference, learnt per axis from the innovations (an exponentially
+weighted mean of e_k^2, each clipped at 9 r, over ``NOISE_TIME`` = 5 s, a running mean at first, at
+least ``(sqrt 2 NOISE_FLOOR)^2``), and ``epsilon`` = ``MODEL_ERROR`` (0.4) says the model's map from the
+wrench to the motion is trusted to 40 %: a model error that grows with the command (added mass or
+damping unlike the plant's, an unknown current met at speed) is noise of that size, not lost health.
+
+**Filter.** theta is a random walk, ``theta_k = theta_k-1 + w``, ``w ~ N(0, Q dt)`` with a slow walk of
+the health (``HEALTH_WALK`` = 0.003 per sqrt(s)) and of the bias (``BIAS_WALK`` = 0.05 of its prior
+scale per sqrt(s)); the start is "all healthy, no bias" with standard deviations ``HEALTH_PRIOR`` =
+0.05 and ``s_b`` (the velocity change per period of 10 % of each axis's action limit). Each period:
+``P += Q dt``, ``e = y - Phi theta``, ``S = Phi P Phi^T + R``, ``K = P Phi^T S^-1``, ``theta += K e``,
+``P -= K Phi P``, h clipped to [0, 1]. With a small walk the health does not follow model errors.
+
+**Jump test.** A failure is a jump of one h_i. Its signature in the innovations is ``e ~ g_i dh``
+with ``g_i = Phi[:, i]`` (the residual lies along thruster i's own direction, in proportion to its
+command), so for each thruster the generalised likelihood ratio of a jump against none, over the
+last ``time_constant`` (1.5 s, exponentially weighted, lambda = exp(-dt / time_constant)):
+
+    N_i = lambda N_i + g_i^T S^-1 e,   D_i = lambda D_i + g_i^T S^-1 g_i,
+    dh_i = N_i / D_i,   chi_i = N_i^2 / D_i  (chi-square with one degree of freedom under "no jump").
+
+When ``chi_i > THRESHOLD`` (25: 5 standard deviations) and the jump is large (``|dh_i| > JUMP`` = 0.3,
+down from a thruster estimated above 0.3 or up from one below 0.7), the filter is told that h_i may
+have changed: ``P_ii += 1``, and N_i, D_i restart. The next periods' data then set h_i.
 
 A thruster that has not been commanded (above ``excitation`` of its range) since it failed leaves its
 column of Phi zero: its estimate cannot move and keeps its last value; :attr:`observed` says which
-thrusters had such commands within the last 3 time constants. Measurement noise averages out over the
-time constant (the robustness suite's 0.02 m/s velocity noise gives about sqrt(2) 0.02 m/s per
-period in y, against 0.15 m/s for a BlueROV2 thruster at full thrust).
+thrusters had such commands within the last 3 time constants.
 """
 
 from __future__ import annotations
@@ -38,37 +53,39 @@ import numpy as np
 from .. import model as vehicle_model
 from ..vehicles import Vehicle
 
-DEFAULT_TIME_CONSTANT = 1.0  # s, memory of the estimate
-DEFAULT_PRIOR_WEIGHT = 0.5  # periods of full-range commands that "no change" weighs as much as
-START_WEIGHT = 10.0  # periods of full-range commands the starting estimate (all healthy) is worth
+DEFAULT_TIME_CONSTANT = 1.5  # s, the window of the jump test
 DEFAULT_EXCITATION = 0.2  # fraction of a thruster's range above which a command observes its health
-BIAS_SCALE = 0.05  # m/s (rad/s) per period: the bias's prior scale
+MODEL_ERROR = 0.4  # epsilon: the fraction of the commanded motion the model may get wrong
+NOISE_FLOOR = 0.003  # m/s (rad/s): the least measurement noise assumed
+NOISE_TIME = 5.0  # s, the memory of the learnt noise
+HEALTH_PRIOR = 0.05  # std of the starting health (1)
+HEALTH_WALK = 0.003  # per sqrt(s), the health's random walk
+BIAS_PRIOR = 0.1  # the bias's std: the velocity change of this fraction of the action limits over a period
+BIAS_WALK = 0.05  # per sqrt(s), the bias's random walk, as a fraction of its std
+THRESHOLD = 25.0  # chi-square of the jump test
+JUMP = 0.3  # the least health jump the test reports
 
 
 class ThrusterHealthEstimator:
     """Health estimates of the n thrusters of E environments (see the module docstring).
 
     Args:
-        vehicle: the prediction model (its thrusters, mass matrix and integrator step).
+        vehicle: the prediction model (its thrusters, mass matrix, action limits and integrator step).
         n_envs: E.
         dt: control period (s).
         integrator: the model's integrator ("euler", "rk2", "rk4").
-        time_constant: memory tau (s, >= dt): lambda = 1 - dt / tau.
-        prior_weight: rho (> 0).
+        time_constant: the window (s, >= dt) of the jump test.
         excitation: fraction of a thruster's range (0, 1) above which a command counts as observing it.
     """
 
     def __init__(self, vehicle: Vehicle, n_envs: int, dt: float, integrator: str, *,
-                 time_constant: float = DEFAULT_TIME_CONSTANT, prior_weight: float = DEFAULT_PRIOR_WEIGHT,
-                 excitation: float = DEFAULT_EXCITATION):  # fmt: skip
+                 time_constant: float = DEFAULT_TIME_CONSTANT, excitation: float = DEFAULT_EXCITATION):  # fmt: skip
         thr = vehicle.thrusters
         self.vehicle, self.n_envs, self.dt, self.integrator = vehicle, n_envs, dt, integrator
         self.count = n = thr.count
-        self.forget = 1.0 - dt / time_constant
         self.excitation = excitation
         self.memory = 3.0 * time_constant
-        m_inv = np.linalg.inv(vehicle.mass_matrix)
-        self._gain = dt * m_inv @ thr.allocation_matrix  # (6, n): about the velocity change per newton (scales)
+        self._lambda = float(np.exp(-dt / time_constant))
         self._b = thr.allocation_matrix
         # finite-difference steps of the wrench: 1 % of what the thrusters give on each axis
         self._delta = 0.01 * np.abs(thr.allocation_matrix) @ np.maximum(thr.max_thrust, -thr.min_thrust)
@@ -78,10 +95,11 @@ class ThrusterHealthEstimator:
         # mean over a period of a first-order lag's distance to its command, as a fraction of it at the start
         tc = thr.time_constant
         self._mean_lag = np.where(tc > 0.0, tc / dt * (1.0 - self._decay), 0.0)
-        full = np.linalg.norm(self._gain, axis=0) * np.maximum(self._max, -self._min)
-        scale = np.r_[full, np.full(6, BIAS_SCALE)]
-        self._prior = prior_weight * np.diag(scale**2)
-        self._start = START_WEIGHT * np.diag(scale**2)
+        s_b = BIAS_PRIOR * dt * np.asarray(vehicle.action_limits, float) * np.abs(np.diag(np.linalg.inv(vehicle.mass_matrix)))
+        self._p0 = np.diag(np.r_[np.full(n, HEALTH_PRIOR), s_b] ** 2)
+        self._q = np.diag(np.r_[np.full(n, HEALTH_WALK), BIAS_WALK * s_b] ** 2 * dt)
+        self._floor = 2.0 * NOISE_FLOOR**2
+        self._noise_rate = dt / NOISE_TIME
         self.reset()
 
     def reset(self, envs=None) -> None:
@@ -90,17 +108,21 @@ class ThrusterHealthEstimator:
         rows = range(E) if envs is None else list(envs)
         if envs is None:
             self._theta = np.zeros((E, n + 6))
-            self._A = np.zeros((E, n + 6, n + 6))
-            self._g = np.zeros((E, n + 6))
+            self._P = np.zeros((E, n + 6, n + 6))
+            self._N, self._D = np.zeros((E, n)), np.zeros((E, n))  # the jump test's sums
+            self._r = np.zeros((E, 6))  # the learnt noise of y per axis
+            self._periods = np.zeros(E)
             self._previous = np.zeros((E, 13))
             self._valid = np.zeros(E, dtype=bool)
             self._thrust = np.zeros((E, n))  # the thrust the lag had reached at the start of the period
             self._last_seen = np.full((E, n), -np.inf)
             self._time = np.zeros(E)
-        for e in rows:  # the start: healthy, as if START_WEIGHT periods had said so (forgotten as any data)
+        for e in rows:
             self._theta[e] = np.r_[np.ones(n), np.zeros(6)]
-            self._A[e] = self._start
-            self._g[e] = self._start @ self._theta[e]
+            self._P[e] = self._p0
+            self._N[e] = self._D[e] = 0.0
+            self._r[e] = self._floor
+            self._periods[e] = 0.0
             self._valid[e] = False
             self._thrust[e] = 0.0
             self._last_seen[e] = -np.inf
@@ -146,15 +168,38 @@ class ThrusterHealthEstimator:
                                 self.integrator)[:, 7:].reshape(m, 7, 6)  # fmt: skip
         jac = np.transpose((nu[:, 1:, :] - nu[:, :1, :]) / self._delta[None, :, None], (0, 2, 1))  # (m, 6, 6)
         y = x[:, 7:] - nu[:, 0, :] + np.einsum("mij,mj->mi", jac, tau_c)  # (m, 6)
-        phi = np.concatenate([jac @ self._b[None] * fbar[:, None, :], np.broadcast_to(np.eye(6), (m, 6, 6))],
-                             axis=2)  # fmt: skip
+        g_all = jac @ self._b[None] * fbar[:, None, :]  # (m, 6, n) the health's columns of Phi
+        model_noise = (MODEL_ERROR * np.einsum("mij,mj->mi", jac, tau_c)) ** 2
         range_ = np.where(f >= 0.0, self._max, -self._min)
         seen = np.abs(f) >= self.excitation * range_
+        eye = np.eye(6)
         for r, e in enumerate(rows):
-            self._A[e] = self.forget * self._A[e] + phi[r].T @ phi[r]
-            self._g[e] = self.forget * self._g[e] + phi[r].T @ y[r]
-            prior = self._prior
-            theta = np.linalg.solve(self._A[e] + prior, self._g[e] + prior @ self._theta[e])
-            theta[:n] = np.clip(theta[:n], 0.0, 1.0)
-            self._theta[e] = theta
+            g = g_all[r]
+            phi = np.concatenate([g, eye], axis=1)
+            P = self._P[e] + self._q
+            theta = self._theta[e]
+            err = y[r] - phi @ theta
+            # the measurement noise, learnt from the innovations (each clipped at 3 sigma)
+            self._periods[e] += 1.0
+            rate = max(self._noise_rate, 1.0 / self._periods[e])
+            self._r[e] = np.maximum((1.0 - rate) * self._r[e] + rate * np.minimum(err**2, 9.0 * self._r[e]), self._floor)
+            ph = P @ phi.T
+            s = phi @ ph + np.diag(self._r[e] + model_noise[r])
+            gain = np.linalg.solve(s, ph.T).T
+            theta = theta + gain @ err
+            P = P - gain @ ph.T
+            P = 0.5 * (P + P.T)
+            # the jump test along each thruster's own column
+            s_inv = np.linalg.solve(s, np.concatenate([err[:, None], g], axis=1))
+            self._N[e] = self._lambda * self._N[e] + g.T @ s_inv[:, 0]
+            self._D[e] = self._lambda * self._D[e] + np.einsum("ji,ji->i", g, s_inv[:, 1:])
+            d = np.where(self._D[e] > 0.0, self._D[e], 1.0)
+            jump, chi = self._N[e] / d, self._N[e] ** 2 / d
+            h = np.clip(theta[:n], 0.0, 1.0)
+            fire = (chi > THRESHOLD) & (((jump < -JUMP) & (h > JUMP)) | ((jump > JUMP) & (h < 1.0 - JUMP)))
+            for i in np.flatnonzero(fire):
+                P[i, i] += 1.0
+                self._N[e, i] = self._D[e, i] = 0.0
+            theta[:n] = h
+            self._theta[e], self._P[e] = theta, P
             self._last_seen[e, seen[r]] = self._time[e] + self.dt
