@@ -296,8 +296,8 @@ def health_rig(seed: int):
     return np.random.default_rng(seed), plant, est
 
 
-def excite(sim, est, steps, rng, *, noise=None, idle=()):
-    """Drive the plant with varying thrusts (20-60 % of each range, random signs; ``idle`` thrusters at
+def excite(sim, est, steps, rng, *, noise=None, idle=(), scale=30.0):
+    """Drive the plant with varying thrusts (20-60 % of ``scale`` N, random signs; ``idle`` thrusters at
     0) and feed the estimator the measurements; returns the estimates after each step."""
     n = sim.thruster_count
     out, f = [], None
@@ -305,7 +305,7 @@ def excite(sim, est, steps, rng, *, noise=None, idle=()):
     for k in range(steps):
         measured = x if noise is None else x + rng.normal(size=13) * noise
         out.append(est.update([0], measured[None], None if f is None else f[None])[0])
-        f = rng.choice([-1.0, 1.0], n) * rng.uniform(0.2, 0.6, n) * 30.0
+        f = rng.choice([-1.0, 1.0], n) * rng.uniform(0.2, 0.6, n) * scale
         f[list(idle)] = 0.0
         x = sim.step_thrusters(f, 0.1)[0]
     return np.array(out)
@@ -324,6 +324,46 @@ def test_health_estimate_finds_a_failed_thruster_and_clears_the_healthy_ones(noi
     assert len(below) and below[0] <= 30 and after[-1, 5] < 0.3, after[:, 5].round(2)
     assert np.delete(after, 5, axis=1).min() > 0.8 if noise is None else np.delete(after[-1], 5).min() > 0.6
     assert est.observed[0].all()
+
+
+def test_health_estimate_takes_model_error_for_no_lost_health_and_still_finds_a_failure():
+    """RexROV2 model (diagonal added mass) against a plant with the robustness suite's mismatch (its
+    damping x 0.74-1.78 and added mass x 0.72-1.43 per axis, seed 9) and a 0.2 m/s current: no healthy
+    thruster below 0.8; then thruster 4 fails and is estimated below 0.5 within 3 s."""
+    from warp_mppi.control.health import ThrusterHealthEstimator
+
+    damping = (1.67, 0.74, 1.15, 1.47, 1.35, 1.78)
+    added = (1.39, 1.43, 0.72, 1.05, 1.09, 0.75)
+    plant = Simulator(load("rexrov2", variant="plant", damping_scale=damping, added_mass_scale=added),
+                      physics_dt=0.01, current=(0.0, 0.2, 0.0))
+    x0 = np.zeros(13)
+    x0[2], x0[6] = -50.0, 1.0
+    plant.reset(x0)
+    est = ThrusterHealthEstimator(load("rexrov2", variant="controller"), 1, 0.1, "rk2")
+    rng = np.random.default_rng(5)
+    range_ = 1540.0
+    healthy = excite(plant, est, 150, rng, scale=range_)  # 15 s
+    assert healthy.min() > 0.8, healthy.min(axis=0).round(2)
+    h = np.ones(6)
+    h[4] = 0.0
+    plant.set_thruster_health(h)
+    after = excite(plant, est, 30, rng, scale=range_)
+    assert after[:, 4].min() < 0.5, after[:, 4].round(2)
+
+
+def test_model_stepper_is_model_step():
+    from warp_mppi import model
+
+    rng = np.random.default_rng(0)
+    for name in ("rexrov2", "bluerov2-heavy"):
+        v = load(name, variant="controller")
+        stepper = model.Stepper(v, 0.1, "rk4")
+        for n in (1, 7, 7):  # a new size, then its arrays again
+            x = np.zeros((n, 13))
+            x[:, 3:7] = rng.normal(size=(n, 4))
+            x[:, 7:] = rng.normal(size=(n, 6)) * 0.3
+            u = rng.normal(size=(n, 6)) * 50.0
+            np.testing.assert_array_equal(stepper(x, u), model.step(v, x, u, 0.1, "rk4"))
 
 
 def test_a_thruster_not_commanded_since_it_failed_keeps_its_estimate():

@@ -106,3 +106,34 @@ def step(vehicle, states, wrenches, dt, integrator="rk2", device="cpu", *, curre
     """
     extra = [checks.positive("dt", dt), integrator_id(integrator)]
     return _run(dynamics.step_kernel, vehicle, states, wrenches, extra, device, current, disturbance)
+
+
+class Stepper:
+    """:func:`step` for repeated calls with the same vehicle, ``dt`` and integrator (no current, no
+    disturbance): the vehicle is packed once and the device arrays are kept per number of states, so a
+    call costs one copy in, one launch and one copy out (the thruster health estimator calls it at every
+    command). ``stepper(states, wrenches)`` returns what ``step(vehicle, states, wrenches, dt,
+    integrator, device)`` does; the vehicle is read when the stepper is made."""
+
+    def __init__(self, vehicle: Vehicle, dt: float, integrator: str = "rk2", device="cpu"):
+        self._model = pack_vehicle(vehicle)
+        self._extra = [checks.positive("dt", dt), integrator_id(integrator)]
+        self._device = resolve_device(device)
+        self._arrays: dict[int, list] = {}
+
+    def __call__(self, states, wrenches) -> np.ndarray:
+        x = checks.states(states)
+        n = len(x)
+        u = checks.wrenches(wrenches, n)
+        if n not in self._arrays:
+            dev = self._device
+            self._arrays[n] = [wp.zeros(n, dtype=dynamics.vec13, device=dev),
+                               wp.zeros(n, dtype=wp.spatial_vector, device=dev),
+                               wp.zeros(n, dtype=wp.vec3, device=dev), wp.zeros(n, dtype=wp.spatial_vector, device=dev),
+                               wp.empty(n, dtype=dynamics.vec13, device=dev)]  # fmt: skip
+        xs, us, cs, ds, out = self._arrays[n]
+        xs.assign(x.astype(np.float32))
+        us.assign(u.astype(np.float32))
+        wp.launch(dynamics.step_kernel, dim=n, inputs=[self._model, xs, us, cs, ds, *self._extra], outputs=[out],
+                  device=self._device)  # fmt: skip
+        return out.numpy().astype(np.float64)

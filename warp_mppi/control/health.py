@@ -87,6 +87,7 @@ class ThrusterHealthEstimator:
         self.memory = 3.0 * time_constant
         self._lambda = float(np.exp(-dt / time_constant))
         self._b = thr.allocation_matrix
+        self._step = vehicle_model.Stepper(vehicle, dt, integrator)
         # finite-difference steps of the wrench: 1 % of what the thrusters give on each axis
         self._delta = 0.01 * np.abs(thr.allocation_matrix) @ np.maximum(thr.max_thrust, -thr.min_thrust)
         self._delta[self._delta <= 0.0] = 1.0
@@ -164,8 +165,7 @@ class ThrusterHealthEstimator:
         # the model step from x_k-1 under tau_c and under tau_c + delta_j e_j (j < 6), in one launch
         wrenches = np.repeat(tau_c[:, None, :], 7, axis=1)
         wrenches[:, 1:, :] += np.diag(self._delta)[None]
-        nu = vehicle_model.step(self.vehicle, np.repeat(prev, 7, axis=0), wrenches.reshape(-1, 6), self.dt,
-                                self.integrator)[:, 7:].reshape(m, 7, 6)  # fmt: skip
+        nu = self._step(np.repeat(prev, 7, axis=0), wrenches.reshape(-1, 6))[:, 7:].reshape(m, 7, 6)
         jac = np.transpose((nu[:, 1:, :] - nu[:, :1, :]) / self._delta[None, :, None], (0, 2, 1))  # (m, 6, 6)
         y = x[:, 7:] - nu[:, 0, :] + np.einsum("mij,mj->mi", jac, tau_c)  # (m, 6)
         g_all = jac @ self._b[None] * fbar[:, None, :]  # (m, 6, n) the health's columns of Phi
