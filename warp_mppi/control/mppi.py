@@ -62,6 +62,9 @@ from .estimator import observer
 from .health import DEFAULT_TIME_CONSTANT as HEALTH_TIME_CONSTANT
 from .health import ThrusterHealthEstimator
 
+UNDERACTUATED_ATTITUDE_SCALE = 0.1  # MPPIConfig.underactuated_attitude_scale
+FULL_AUTHORITY_RATIO = 0.5  # rho from which the attitude weights are whole
+
 PAPER_STATE_WEIGHTS = (10.0, 10.0, 10.0, 100.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0)
 REFERENCE_LENGTH = 2.6  # m, the RexROV2's hull length, for which PAPER_STATE_WEIGHTS were tuned
 TAILS = ("zeros", "hold", "hover")
@@ -199,7 +202,16 @@ class MPPIConfig:
             the measured motion against the thrusts commanded (:mod:`warp_mppi.control.health`) and
             plan with the estimate (:attr:`MPPIController.thruster_health`); it replaces what
             :meth:`MPPIController.set_thruster_health` set at every command.
-        health_time_constant: memory (s, >= dt) of that estimate.
+        health_time_constant: the window (s, >= dt) of that estimate's jump test.
+        underactuated_attitude_scale: thruster space: the factor (in [0, 1]) on the attitude weights
+            (stage and terminal) while the thruster health the rollouts assume leaves the vehicle
+            underactuated. With a thruster lost, a vehicle with as many thrusters as axes (the RexROV2's
+            six) can no longer produce every wrench: with an aft thruster out, surge comes with a yaw
+            moment, and a plan that must hold its heading cannot close a position error. The factor is
+            ``s + (1 - s) min(1, rho / 0.5)`` with ``rho = sigma_6(B diag(h)) / sigma_6(B)`` (the smallest
+            singular value of the allocation with the health against the healthy one's): 1 while every
+            wrench stays within reach (the BlueROV2 Heavy's eight with one lost: rho >= 0.67), ``s`` with
+            a thruster lost on the RexROV2 (rho = 0).
     """
 
     samples: int = 2000
@@ -239,6 +251,7 @@ class MPPIConfig:
     action_space: str = "wrench"
     estimate_thruster_health: bool = False
     health_time_constant: float = HEALTH_TIME_CONSTANT
+    underactuated_attitude_scale: float = UNDERACTUATED_ATTITUDE_SCALE
 
     def __post_init__(self):
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
@@ -260,6 +273,8 @@ class MPPIConfig:
         if tau_h < self.dt:
             raise ValueError(f"health_time_constant must be >= dt = {self.dt:g} s, got {tau_h:g}")
         set_("health_time_constant", tau_h)
+        set_("underactuated_attitude_scale", checks.number("underactuated_attitude_scale",
+                                                           self.underactuated_attitude_scale, low=0.0, high=1.0))
         if self.noise_std is not None:
             if self.action_space == "wrench":
                 set_("noise_std", tuple(checks.vector("noise_std", self.noise_std, 6, low=0.0, strict=True)))
@@ -816,6 +831,11 @@ class _MPPIBase:
             self._altitude = _Rows(E, float, 1, dev)
             self._body = wp.array(body.astype(np.float32), dtype=wp.vec4)
             self._weights = wp.array(weights, dtype=kcosts.CostWeights)
+            self._weights_host = (wp.empty_like(self._weights, device="cpu", pinned=True) if dev.is_cuda
+                                  else self._weights)  # fmt: skip
+            if dev.is_cuda:
+                wp.copy(self._weights_host, self._weights)
+            self._weights_view = self._weights_host.numpy()
             self._sampling = wp.array(samplings, dtype=rollout.Sampling)
             self._temperatures = wp.array(self._temperature.astype(np.float32), dtype=float)  # "ess": per command
             self._targets = wp.array(self._target_ess.astype(np.float32), dtype=float)
@@ -915,10 +935,25 @@ class _MPPIBase:
             b = self.vehicle.thrusters.allocation_matrix
             for r, e in enumerate(rows):
                 self._hold_pinv_view[e] = np.linalg.pinv(b * h[r])
+            self._scale_attitude_weights(rows, h)
         if self.device.is_cuda:
             with _LOCK:  # never during a graph capture
                 wp.copy(self._health, self._health_host)
                 wp.copy(self._hold_pinv, self._hold_pinv_host)
+                if self._slots:
+                    wp.copy(self._weights, self._weights_host)
+
+    def _scale_attitude_weights(self, rows: Sequence[int], health: np.ndarray) -> None:
+        """The attitude weights of ``rows`` for their thruster health (len(rows), n): see
+        ``MPPIConfig.underactuated_attitude_scale``."""
+        b = self.vehicle.thrusters.allocation_matrix
+        full = np.linalg.svd(b, compute_uv=False)[5]
+        s = self.config.underactuated_attitude_scale
+        for r, e in enumerate(rows):
+            rho = np.linalg.svd(b * health[r], compute_uv=False)[5] / full if full > 0.0 else 1.0
+            factor = s + (1.0 - s) * min(1.0, rho / FULL_AUTHORITY_RATIO)
+            self._weights_view["stage_angle"][e] = factor * self._state_weights[e][3]
+            self._weights_view["terminal_angle"][e] = factor * self._terminal_weights[e][3]
 
     def _estimate_health(self, rows: Sequence[int], states: np.ndarray) -> None:
         """With ``estimate_thruster_health``: update the estimate of ``rows`` from their measured
