@@ -340,6 +340,31 @@ def test_cuda_thruster_space_matches_the_cpu_and_takes_health_in_the_graph():
     np.testing.assert_array_equal(gpu.thruster_health, health)
 
 
+def test_cuda_underactuated_attitude_weights_reach_the_graph():
+    """RexROV2, thruster 4 told lost (underactuated: the attitude weights scale down): the CUDA
+    graph's costs follow the CPU lanes kernel's, and differ from those of the healthy weights."""
+    from warp_mppi import load
+
+    v = load("rexrov2", variant="controller")
+    goal = make_goal([1.0, 0.3, -50.0])
+    x = START.copy()
+    x[7] = 0.1
+    cfg = MPPIConfig(samples=1024, horizon=15, action_space="thrusters")
+    health = np.ones(6)
+    health[4] = 0.0
+    costs = {}
+    for scale in (0.1, 1.0):
+        c = cfg.replace(underactuated_attitude_scale=scale)
+        gpu, cpu = MPPIController(c.replace(device=CUDA), v, goal), MPPIController(c, v, goal)
+        for ctl in (gpu, cpu):
+            ctl.command(x)  # captures the graph with the healthy weights
+            ctl.set_thruster_health(health)
+            ctl.command(x)
+        np.testing.assert_allclose(gpu.costs, cpu.costs, rtol=1e-3)
+        costs[scale] = gpu.costs
+    assert not np.allclose(costs[0.1], costs[1.0], rtol=1e-3)
+
+
 def test_cuda_thruster_space_run_batch_matches_runs_alone():
     sc = get_scenario("forward", vehicle="bluerov2-heavy", duration=3.0, thruster_faults=((1.0, 2, 0.0),))
     cfg = MPPIConfig(samples=512, horizon=15, action_space="thrusters", estimate_thruster_health=True, device=CUDA)

@@ -435,3 +435,21 @@ def test_thruster_space_hover_tail_leans_on_the_healthy_thrusters():
     thr = ctl.vehicle.thrusters
     assert abs(tail[1]) < 1e-6
     np.testing.assert_allclose(thr.allocation_matrix @ (health * tail), [0.0, -10.0, -4.0, 0.0, 0.0, 0.0], atol=1e-3)
+
+
+def test_attitude_weights_give_way_when_a_lost_thruster_leaves_the_rexrov2_underactuated():
+    """RexROV2 (six thrusters for six axes), aft thruster 4 out, told: holding the heading as firmly as
+    when healthy it stops short of the 10 m goal; with the attitude weights scaled down it arrives."""
+    from warp_mppi.control import MPPIConfig
+    from warp_mppi.experiments import run_case
+
+    with pytest.raises(ValueError, match="underactuated_attitude_scale"):
+        MPPIConfig(action_space="thrusters", underactuated_attitude_scale=1.5)
+    health = (1.0, 1.0, 1.0, 1.0, 0.0, 1.0)
+    final = {}
+    for scale in (0.1, 1.0):
+        r = run_case("forward", "mppi", duration=20.0, scenario_changes={"thruster_health": health},
+                     action_space="thrusters", tell_thruster_health=True,
+                     config_changes={"underactuated_attitude_scale": scale})  # fmt: skip
+        final[scale] = r.metrics["final_error"]
+    assert final[0.1] < 0.1 and final[1.0] > 0.3, final
