@@ -23,9 +23,9 @@ wrench to the motion is trusted to 40 %: a model error that grows with the comma
 damping unlike the plant's, an unknown current met at speed) is noise of that size, not lost health.
 
 **Filter.** theta is a random walk, ``theta_k = theta_k-1 + w``, ``w ~ N(0, Q dt)`` with a slow walk of
-the health (``HEALTH_WALK`` = 0.003 per sqrt(s)) and of the bias (``BIAS_WALK`` = 0.05 of its prior
+the health (``HEALTH_WALK`` = 0.001 per sqrt(s)) and of the bias (``BIAS_WALK`` = 0.05 of its prior
 scale per sqrt(s)); the start is "all healthy, no bias" with standard deviations ``HEALTH_PRIOR`` =
-0.05 and ``s_b`` (the velocity change per period of 10 % of each axis's action limit). Each period:
+0.03 and ``s_b`` (the velocity change per period of 10 % of each axis's action limit). Each period:
 ``P += Q dt``, ``e = y - Phi theta``, ``S = Phi P Phi^T + R``, ``K = P Phi^T S^-1``, ``theta += K e``,
 ``P -= K Phi P``, h clipped to [0, 1]. With a small walk the health does not follow model errors.
 
@@ -37,7 +37,7 @@ last ``time_constant`` (1.5 s, exponentially weighted, lambda = exp(-dt / time_c
     N_i = lambda N_i + g_i^T S^-1 e,   D_i = lambda D_i + g_i^T S^-1 g_i,
     dh_i = N_i / D_i,   chi_i = N_i^2 / D_i  (chi-square with one degree of freedom under "no jump").
 
-When ``chi_i > THRESHOLD`` (25: 5 standard deviations) and the jump is large (``|dh_i| > JUMP`` = 0.3,
+When ``chi_i > THRESHOLD`` (36: 6 standard deviations) and the jump is large (``|dh_i| > JUMP`` = 0.3,
 down from a thruster estimated above 0.3 or up from one below 0.7), the filter is told that h_i may
 have changed: ``P_ii += 1``, and N_i, D_i restart. The next periods' data then set h_i.
 
@@ -58,11 +58,11 @@ DEFAULT_EXCITATION = 0.2  # fraction of a thruster's range above which a command
 MODEL_ERROR = 0.4  # epsilon: the fraction of the commanded motion the model may get wrong
 NOISE_FLOOR = 0.003  # m/s (rad/s): the least measurement noise assumed
 NOISE_TIME = 5.0  # s, the memory of the learnt noise
-HEALTH_PRIOR = 0.05  # std of the starting health (1)
-HEALTH_WALK = 0.003  # per sqrt(s), the health's random walk
+HEALTH_PRIOR = 0.03  # std of the starting health (1)
+HEALTH_WALK = 0.001  # per sqrt(s), the health's random walk
 BIAS_PRIOR = 0.1  # the bias's std: the velocity change of this fraction of the action limits over a period
 BIAS_WALK = 0.05  # per sqrt(s), the bias's random walk, as a fraction of its std
-THRESHOLD = 25.0  # chi-square of the jump test
+THRESHOLD = 36.0  # chi-square of the jump test
 JUMP = 0.3  # the least health jump the test reports
 
 
