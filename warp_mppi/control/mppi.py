@@ -836,6 +836,9 @@ class _MPPIBase:
             if dev.is_cuda:
                 wp.copy(self._weights_host, self._weights)
             self._weights_view = self._weights_host.numpy()
+            # the smallest singular value of the healthy allocation (0 with fewer than six thrusters)
+            self._full_sigma = (float(np.linalg.svd(thr.allocation_matrix, compute_uv=False)[5])
+                                if self._slots and n_thr >= 6 else 0.0)  # fmt: skip
             self._sampling = wp.array(samplings, dtype=rollout.Sampling)
             self._temperatures = wp.array(self._temperature.astype(np.float32), dtype=float)  # "ess": per command
             self._targets = wp.array(self._target_ess.astype(np.float32), dtype=float)
@@ -934,8 +937,11 @@ class _MPPIBase:
         if self._slots:
             b = self.vehicle.thrusters.allocation_matrix
             for r, e in enumerate(rows):
-                self._hold_pinv_view[e] = np.linalg.pinv(b * h[r])
-            self._scale_attitude_weights(rows, h)
+                # one SVD of B diag(h): its pseudo-inverse (as np.linalg.pinv) and its smallest singular value
+                u, sv, vt = np.linalg.svd(b * h[r], full_matrices=False)
+                keep = sv > 1e-15 * sv[0]
+                self._hold_pinv_view[e] = (vt[keep].T / sv[keep]) @ u[:, keep].T
+                self._scale_attitude_weights(e, sv[5] if len(sv) > 5 else 0.0)
         if self.device.is_cuda:
             with _LOCK:  # never during a graph capture
                 wp.copy(self._health, self._health_host)
@@ -943,17 +949,15 @@ class _MPPIBase:
                 if self._slots:
                     wp.copy(self._weights, self._weights_host)
 
-    def _scale_attitude_weights(self, rows: Sequence[int], health: np.ndarray) -> None:
-        """The attitude weights of ``rows`` for their thruster health (len(rows), n): see
-        ``MPPIConfig.underactuated_attitude_scale``."""
-        b = self.vehicle.thrusters.allocation_matrix
-        full = np.linalg.svd(b, compute_uv=False)[5]
+    def _scale_attitude_weights(self, e: int, sigma: float) -> None:
+        """The attitude weights of environment ``e`` whose allocation with the health has the smallest
+        singular value ``sigma``: see ``MPPIConfig.underactuated_attitude_scale``."""
+        full = self._full_sigma
+        rho = sigma / full if full > 0.0 else 1.0
         s = self.config.underactuated_attitude_scale
-        for r, e in enumerate(rows):
-            rho = np.linalg.svd(b * health[r], compute_uv=False)[5] / full if full > 0.0 else 1.0
-            factor = s + (1.0 - s) * min(1.0, rho / FULL_AUTHORITY_RATIO)
-            self._weights_view["stage_angle"][e] = factor * self._state_weights[e][3]
-            self._weights_view["terminal_angle"][e] = factor * self._terminal_weights[e][3]
+        factor = s + (1.0 - s) * min(1.0, rho / FULL_AUTHORITY_RATIO)
+        self._weights_view["stage_angle"][e] = factor * self._state_weights[e][3]
+        self._weights_view["terminal_angle"][e] = factor * self._terminal_weights[e][3]
 
     def _estimate_health(self, rows: Sequence[int], states: np.ndarray) -> None:
         """With ``estimate_thruster_health``: update the estimate of ``rows`` from their measured
