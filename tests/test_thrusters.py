@@ -453,3 +453,14 @@ def test_attitude_weights_give_way_when_a_lost_thruster_leaves_the_rexrov2_under
                      config_changes={"underactuated_attitude_scale": scale})  # fmt: skip
         final[scale] = r.metrics["final_error"]
     assert final[0.1] < 0.1 and final[1.0] > 0.3, final
+
+
+def test_thruster_faults_script_times_each_thruster_and_refuses_a_fault_after_the_run(monkeypatch, tmp_path, capsys):
+    from scripts import SHORT, run_script
+
+    assert run_script("thruster_faults.py", [*SHORT, "--fault-time", "0.5", "--out", str(tmp_path)], monkeypatch) == 0
+    table = (tmp_path / "thruster_faults.md").read_text().splitlines()
+    assert len(table) == 2 + 8 and table[2].startswith("| 0 |")  # the BlueROV2 Heavy's eight, in order
+    capsys.readouterr()
+    assert run_script("thruster_faults.py", [*SHORT, "--fault-time", "5"], monkeypatch) == 2
+    assert "thruster_faults[0].time" in capsys.readouterr().err
