@@ -13,7 +13,7 @@ import numpy as np
 from warp_mppi import vehicles
 from warp_mppi.experiments import get_scenario
 from warp_mppi.experiments.runner import make_controller, prepare_case, run
-from warp_mppi.experiments.study import emit, main_guard, markdown_table, script_parser
+from warp_mppi.experiments.study import claim_outputs, emit, main_guard, markdown_table, script_parser
 from warp_mppi.state import make_state
 
 EXCITATION = 0.2  # the fraction of a thruster's range from which the detection clock runs
@@ -35,6 +35,9 @@ def main(argv=None) -> int:
     p = script_parser(__doc__)
     p.add_argument("--fault-time", type=float, default=5.0, help="time (s) at which the thruster fails (5)")
     args = p.parse_args(argv)
+    if args.record:
+        p.error("--record: this script writes no recordings (run one fault with warp-mppi run --record)")
+    claim_outputs(args, [], stem=str, tables=["thruster_faults"])  # the table is refused before any run
     vehicle = args.vehicle or "bluerov2-heavy"
     duration = args.duration if args.duration is not None else 30.0
     yaw = np.pi / 2
@@ -45,7 +48,7 @@ def main(argv=None) -> int:
                    "thruster_faults": ((args.fault_time, i, 0.0),)}  # fmt: skip
         scenario, config = prepare_case("forward", "mppi", vehicle=vehicle, preset=args.preset, device=args.device,
                                         samples=args.samples, horizon=args.horizon, duration=duration, seed=args.seed,
-                                        scenario_changes=changes, action_space="thrusters",
+                                        scenario_changes=changes, config_file=args.config, action_space="thrusters",
                                         config_changes={"estimate_thruster_health": True})  # fmt: skip
         ctl = make_controller("mppi", scenario, config=config)
         thr = ctl.vehicle.thrusters

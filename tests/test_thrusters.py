@@ -464,3 +464,5 @@ def test_thruster_faults_script_times_each_thruster_and_refuses_a_fault_after_th
     capsys.readouterr()
     assert run_script("thruster_faults.py", [*SHORT, "--fault-time", "5"], monkeypatch) == 2
     assert "thruster_faults[0].time" in capsys.readouterr().err
+    assert run_script("thruster_faults.py", [*SHORT, "--out", str(tmp_path)], monkeypatch) == 2  # the table exists
+    assert "thruster_faults.md" in capsys.readouterr().err
