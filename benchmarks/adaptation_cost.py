@@ -8,11 +8,10 @@ Usage: python benchmarks/adaptation_cost.py [--device cpu|cuda:0] [--samples 200
        [--repeats 200]
 """
 
-import argparse
 
 import numpy as np
 import warp as wp
-from vs_pytorch_mppi import time_round_robin  # same directory
+from vs_pytorch_mppi import command_cost_parser, time_round_robin  # same directory
 
 from warp_mppi import rexrov2
 from warp_mppi.control import MPPIConfig, MPPIController
@@ -20,11 +19,7 @@ from warp_mppi.state import make_goal
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--device", default="cpu")
-    ap.add_argument("--samples", type=int, default=2000)
-    ap.add_argument("--horizon", type=int, default=25)
-    ap.add_argument("--repeats", type=int, default=200)
+    ap = command_cost_parser(__doc__.splitlines()[0], 200)
     args = ap.parse_args()
     base = MPPIConfig(samples=args.samples, horizon=args.horizon, device=args.device)
     rollouts = ("lanes", "scalar") if args.device == "cpu" else ("cuda",)

@@ -6,11 +6,10 @@ Usage: python benchmarks/feature_cost.py [--device cpu|cuda:0] [--samples 2000] 
        [--repeats 40]
 """
 
-import argparse
 import dataclasses
 
 import numpy as np
-from vs_pytorch_mppi import time_calls  # same directory
+from vs_pytorch_mppi import command_cost_parser, time_calls  # same directory
 
 from warp_mppi import rexrov2
 from warp_mppi.devices import quiet_warp
@@ -30,12 +29,7 @@ def spheres(n: int) -> tuple:
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--device", default="cpu")
-    ap.add_argument("--samples", type=int, default=2000)
-    ap.add_argument("--horizon", type=int, default=25)
-    ap.add_argument("--repeats", type=int, default=40)
-    ap.add_argument("-v", "--verbose", action="store_true", help="show Warp's own messages (banner, compilation)")
+    ap = command_cost_parser(__doc__.splitlines()[0], 40, verbose=True)
     args = ap.parse_args()
     quiet_warp(verbose=args.verbose)
     base = rexrov2("controller")

@@ -10,11 +10,10 @@ with its rounded corners), the trajectory the built-in ``helix`` (121 points); t
 end. The target (issue 21): a path command costs at most 1.15 x a goal command.
 """
 
-import argparse
 import platform
 
 import numpy as np
-from vs_pytorch_mppi import no_sync, time_round_robin  # same directory
+from vs_pytorch_mppi import command_cost_parser, no_sync, time_round_robin  # same directory
 
 from warp_mppi import rexrov2
 from warp_mppi.control import MPPIConfig, MPPIController
@@ -24,12 +23,7 @@ from warp_mppi.state import make_goal
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--device", default="cpu")
-    ap.add_argument("--cpu-rollout", default="lanes", choices=("lanes", "scalar"))
-    ap.add_argument("--samples", type=int, default=2000)
-    ap.add_argument("--horizon", type=int, default=25)
-    ap.add_argument("--repeats", type=int, default=200)
+    ap = command_cost_parser(__doc__.splitlines()[0], 200, cpu_rollout=True)
     args = ap.parse_args()
     quiet_warp()
     import warp as wp

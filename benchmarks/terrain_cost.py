@@ -14,11 +14,10 @@ seafloor + 2 mesh grids <= 2.5 x the two cylinders' command. The grid-size table
 of the same slope sampled on 64^2 ... 4096^2 cells.
 """
 
-import argparse
 import platform
 
 import numpy as np
-from vs_pytorch_mppi import no_sync, time_round_robin  # same directory
+from vs_pytorch_mppi import command_cost_parser, no_sync, time_round_robin  # same directory
 
 from warp_mppi import rexrov2
 from warp_mppi.control import MPPIConfig, MPPIController
@@ -30,12 +29,7 @@ from warp_mppi.terrain import Seafloor
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--device", default="cpu")
-    ap.add_argument("--cpu-rollout", default="lanes", choices=("lanes", "scalar"))
-    ap.add_argument("--samples", type=int, default=2000)
-    ap.add_argument("--horizon", type=int, default=25)
-    ap.add_argument("--repeats", type=int, default=200)
+    ap = command_cost_parser(__doc__.splitlines()[0], 200, cpu_rollout=True)
     args = ap.parse_args()
     quiet_warp()
     import warp as wp

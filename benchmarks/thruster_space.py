@@ -6,10 +6,10 @@ Usage: python benchmarks/thruster_space.py [--device cpu|cuda:0] [--samples 2000
        [--repeats 40]
 """
 
-import argparse
 import time
 
 import numpy as np
+from vs_pytorch_mppi import command_cost_parser  # same directory
 
 from warp_mppi import load
 from warp_mppi.control import MPPIConfig, MPPIController
@@ -18,12 +18,7 @@ from warp_mppi.state import make_goal
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--device", default="cpu")
-    ap.add_argument("--samples", type=int, default=2000)
-    ap.add_argument("--horizon", type=int, default=25)
-    ap.add_argument("--repeats", type=int, default=40)
-    ap.add_argument("-v", "--verbose", action="store_true", help="show Warp's own messages (banner, compilation)")
+    ap = command_cost_parser(__doc__.splitlines()[0], 40, verbose=True)
     args = ap.parse_args()
     quiet_warp(verbose=args.verbose)
     print(f"device: {args.device}, K = {args.samples}, T = {args.horizon}, default preset, {args.repeats} calls each")

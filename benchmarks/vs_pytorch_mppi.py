@@ -102,6 +102,23 @@ def time_calls(fn, repeats: int, sync) -> np.ndarray:
     return time_round_robin([(fn, sync)], repeats)[0]
 
 
+def command_cost_parser(description: str, repeats: int, *, cpu_rollout: bool = False,
+                        verbose: bool = False) -> argparse.ArgumentParser:
+    """The options of the scripts that time one command of several configurations (the
+    ``*_cost.py`` and ``thruster_space.py`` benchmarks): --device, --cpu-rollout (with
+    ``cpu_rollout``), --samples, --horizon, --repeats (default ``repeats``) and -v (with ``verbose``)."""
+    ap = argparse.ArgumentParser(description=description)
+    ap.add_argument("--device", default="cpu")
+    if cpu_rollout:
+        ap.add_argument("--cpu-rollout", default="lanes", choices=("lanes", "scalar"))
+    ap.add_argument("--samples", type=int, default=2000)
+    ap.add_argument("--horizon", type=int, default=25)
+    ap.add_argument("--repeats", type=int, default=repeats)
+    if verbose:
+        ap.add_argument("-v", "--verbose", action="store_true", help="show Warp's own messages (banner, compilation)")
+    return ap
+
+
 def time_round_robin(calls, repeats: int) -> list[np.ndarray]:
     """ms per call of each (fn, sync) in ``calls``, timed in turn: fn 1, fn 2, ..., fn 1, ..."""
     for fn, sync in calls:
