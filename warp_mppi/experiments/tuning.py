@@ -226,21 +226,8 @@ def config_fields(config: MPPIConfig) -> dict:
         v = getattr(config, name)
         if name in ("samples", "seed") or v == getattr(default, name):
             continue
-        out[name] = _plain(v)
+        out[name] = files.strict(v)  # Python numbers and lists, for YAML
     return out
-
-
-def _plain(v):
-    """``v`` with NumPy scalars as Python numbers and tuples as lists (for YAML)."""
-    if isinstance(v, (tuple, list)):
-        return [_plain(x) for x in v]
-    if isinstance(v, (bool, np.bool_)):
-        return bool(v)
-    if isinstance(v, (int, np.integer)):
-        return int(v)
-    if isinstance(v, (float, np.floating)):
-        return float(v)
-    return v
 
 
 # -- objective ---------------------------------------------------------------------------------------------
