@@ -429,22 +429,6 @@ def test_demo_with_a_missing_device_is_one_line():
     assert len(r.stderr.splitlines()) == 1 and "cuda:99" in r.stderr, r.stderr
 
 
-# -- the simulator's thruster input ------------------------------------------------------------------
-
-
-def test_sim_thruster_input_is_allocation_matrix_times_thrusts(context):
-    sim = add(context, SimNode(context=context, parameter_overrides=params(input="thrusters", rate_factor=0.0,
-                                                                            lockstep_period=0.1)))  # fmt: skip
-    node = add(context, rclpy.create_node("thruster_probe", context=context))
-    pubs = [node.create_publisher(Float64, f"/rexrov/thrusters/id_{i}/input", 10) for i in range(6)]
-    spin_until(context, lambda: all(p.get_subscription_count() for p in pubs), "discovery")
-    f = np.array([100.0, -50.0, 20.0, 0.0, 300.0, -300.0])
-    for p, v in zip(pubs, f):
-        p.publish(Float64(data=float(v)))
-    spin_until(context, lambda: sim.time_ns >= 100_000_000, "a lockstep period")  # all six arrived: it went on
-    np.testing.assert_allclose(sim.command, sim.vehicle.thrusters.allocation_matrix @ f)
-
-
 # -- conversions -------------------------------------------------------------------------------------
 
 
@@ -551,6 +535,8 @@ def test_thruster_space_node_sends_its_planned_thrusts_and_takes_health_on_a_top
 
 
 def test_sim_thruster_input_goes_to_the_thrusters_as_it_is(context):
+    """The simulator's thruster input: its body command is the allocation matrix times the thrusts, and
+    each thrust reaches its thruster as sent."""
     sim = add(context, SimNode(context=context, parameter_overrides=params(input="thrusters", rate_factor=0.0,
                                                                             lockstep_period=0.1)))  # fmt: skip
     node = add(context, rclpy.create_node("thruster_probe", context=context))
@@ -559,6 +545,8 @@ def test_sim_thruster_input_goes_to_the_thrusters_as_it_is(context):
     f = np.array([100.0, -50.0, 20.0, 0.0, 300.0, -300.0])  # not a wrench that pinv allocation gives back
     for p, v in zip(pubs, f):
         p.publish(Float64(data=float(v)))
+    spin_until(context, lambda: sim.time_ns >= 100_000_000, "a lockstep period")  # all six arrived: it went on
+    np.testing.assert_allclose(sim.command, sim.vehicle.thrusters.allocation_matrix @ f)
     spin_until(context, lambda: sim.time_ns >= 200_000_000, "two lockstep periods")
     ratio = sim.sim.thrusts[0][f != 0] / f[f != 0]  # delivered as sent, each through the same 0.05 s lag
     assert np.allclose(ratio, ratio[0], rtol=1e-4) and ratio[0] > 0.9, ratio
