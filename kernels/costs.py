@@ -33,7 +33,7 @@ class CostWeights:
     terminal_twist: wp.spatial_vector
     stage_tilt: float  # weight of |up(q) - up(q_goal)|^2, the tilt from the goal's, in the stage cost
     braking_force: wp.vec3  # per body axis (N): the force :func:`stopping_point` brakes with
-    braking: float  # 1: the terminal position error is taken at :func:`stopping_point`; 0: at the state
+    braking: float  # b in [0, 1]: the terminal position error is taken at :func:`stopping_point`; 0: at the state
 
 
 @wp.func
@@ -88,10 +88,11 @@ def braking_distance(v: float, mass: float, force: float, d_lin: float, d_quad: 
 
 @wp.func
 def stopping_point(model: VehicleModel, x: vec13, w: CostWeights):
-    """Where the vehicle in state ``x`` comes to rest if each linear body axis brakes at once with
-    ``w.braking_force`` against the model's drag (:func:`braking_distance`, axes decoupled, attitude
-    held): the position :func:`terminal_cost` scores with ``w.braking`` = 1, so that a horizon which ends
-    short of the goal, or at it, at a speed the vehicle cannot shed in time costs what it would
+    """The position of state ``x`` plus ``w.braking`` (b in [0, 1]) times the distance it covers if each
+    linear body axis brakes at once with ``w.braking_force`` against the model's drag
+    (:func:`braking_distance`, axes decoupled, attitude held; b = 1: where it comes to rest): the
+    position :func:`terminal_cost` scores with b > 0, so that a horizon which ends short of the goal,
+    or at it, at a speed the vehicle cannot shed in time costs (that fraction of) what it would
     overshoot by (a cost-to-go the plain terminal position misses when the horizon is shorter than the
     time to stop)."""
     nu = state_twist(x)
@@ -104,13 +105,13 @@ def stopping_point(model: VehicleModel, x: vec13, w: CostWeights):
         braking_distance(nu[1], m[1], f[1], dl[1], dq[1]),
         braking_distance(nu[2], m[2], f[2], dl[2], dq[2]),
     )
-    return state_position(x) + wp.quat_rotate(state_quat(x), s)
+    return state_position(x) + wp.quat_rotate(state_quat(x), w.braking * s)
 
 
 @wp.func
 def terminal_cost(x: vec13, goal: vec13, w: CostWeights, model: VehicleModel):
     """phi(x_T): the weighted terminal error, its position term taken at :func:`stopping_point` when
-    ``w.braking`` is 1 (``model``: the rollout's, corrected, model)."""
+    ``w.braking`` > 0 (``model``: the rollout's, corrected, model)."""
     y = x
     if w.braking != 0.0:
         p = stopping_point(model, x, w)

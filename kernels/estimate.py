@@ -18,6 +18,7 @@ from .dynamics import (
     twist_acceleration,
     vec13,
 )
+from .plant import Actuators, allocate, delivered_wrench
 
 wp.set_module_options({"enable_backward": False})
 
@@ -42,6 +43,8 @@ class Observer:
     steady: float  # with adapt: the constant of axis i is updated only while |u_k-1 - u_k-2|_i <= steady x limit_i
     prior: wp.vec2  # P_0 (and the cap of P's diagonal): variances of the normalised linear and quadratic parameters
     current_gain: float  # with adapt: p = alpha / (1 - alpha), the current filter's gain k = p r / (1 + p r^2)
+    lag_decay: float  # exp(-dt / t_lag): the thrusters' first-order lag over a period (0: no lag)
+    lag_mean: float  # the lag's mean distance to its command over a period, as a fraction of it at the start
 
 
 @wp.func
@@ -80,12 +83,14 @@ def reset_estimate_kernel(
     correction: wp.array(dtype=ModelCorrection),
     covariance: wp.array2d(dtype=wp.mat22),
     last_command: wp.array(dtype=wp.spatial_vector),
+    delivered: wp.array(dtype=wp.spatial_vector),
 ):
     """Zero the damping and current corrections and the last command, restart the covariance at P_0 of environment ``env`` + thread
     (launch with dim = 1 for one environment, or env = 0 and dim = E for all)."""
     e = env + wp.tid()
     correction[e] = ModelCorrection()
     last_command[e] = wp.spatial_vector()
+    delivered[e] = wp.spatial_vector()
     for i in range(6):
         covariance[e, i] = wp.diag(obs.prior)
 
@@ -94,6 +99,7 @@ def reset_estimate_kernel(
 def observe_kernel(
     model: VehicleModel,
     obs: Observer,
+    act: Actuators,
     x0: wp.array(dtype=vec13),
     current: wp.array(dtype=wp.vec3),
     out: wp.array2d(dtype=float),
@@ -103,6 +109,7 @@ def observe_kernel(
     correction: wp.array(dtype=ModelCorrection),
     covariance: wp.array2d(dtype=wp.mat22),
     last_command: wp.array(dtype=wp.spatial_vector),
+    delivered: wp.array(dtype=wp.spatial_vector),
     hold: wp.array(dtype=wp.spatial_vector),
 ):
     """Environment e: update ``disturbance[e]`` (and, with ``obs.adapt``, ``correction[e]`` and
@@ -118,6 +125,13 @@ def observe_kernel(
     d = disturbance[env]
     u = wp.spatial_vector(out[env, 0], out[env, 1], out[env, 2], out[env, 3], out[env, 4], out[env, 5])
     du = u - last_command[env]  # the command's change: thruster lag makes the innovation unreliable
+    tau_end = u  # the wrench the thrusters deliver at the end of the period (and its mean over it)
+    tau = u
+    if act.enabled != 0:  # the pinv allocation, each thrust clipped, then the thrusters' lag
+        target = delivered_wrench(act, allocate(act, u))
+        start = delivered[env]
+        tau = target + obs.lag_mean * (start - target)
+        tau_end = target + obs.lag_decay * (start - target)
     if obs.gain > 0.0 and valid[env] != 0:
         held = int(1)
         p = previous[env]
@@ -129,7 +143,7 @@ def observe_kernel(
             c = model_current(current[env], corr)
             has_c = current_flag(c)
             m = corrected_model(model, corr)
-            predicted = integrate(m, p, u, c, d, obs.dt, obs.method, has_c)
+            predicted = integrate(m, p, tau, c, d, obs.dt, obs.method, has_c)
             # generalised force the model lacked, in the body frame at the measured attitude
             e = mass_times(model, state_twist(x) - state_twist(predicted)) / obs.dt
             # the twist the damping acted on over the period (mean of the two measurements)
@@ -193,6 +207,7 @@ def observe_kernel(
             disturbance[env] = d
     previous[env] = x
     last_command[env] = u
+    delivered[env] = tau_end
     valid[env] = 1
     q = state_quat(x)
     f_b = wp.quat_rotate_inv(q, spatial_top(d))

@@ -72,7 +72,8 @@ def surge_back_and_forth(ctl, sim, steps, noise=None, rng=None):
 
 
 def model_plant(vehicle):
-    sim = Simulator(vehicle, physics_dt=DT, integrator="rk2", thrusters=False)  # the model's own integrator
+    # the model's own integrator, with the vehicle's thrusters (allocation, limits, lag) sub-stepped
+    sim = Simulator(vehicle, physics_dt=DT / 10, integrator="rk2")
     sim.reset(make_state([0.0, 0.0, -50.0]))
     return sim
 
@@ -105,7 +106,7 @@ def test_still_vehicle_learns_an_unknown_current():
     force = {}
     for adapt in (True, False):
         ctl = MPPIController(MPPIConfig(samples=256, adapt_damping=adapt), vehicle, hold)
-        sim = Simulator(vehicle, physics_dt=DT, integrator="rk2", thrusters=False, current=true)
+        sim = Simulator(vehicle, physics_dt=DT / 10, integrator="rk2", current=true)
         sim.reset(hold)
         x = sim.states[0]
         for _ in range(300):
@@ -239,3 +240,21 @@ def test_cuda_correction_inside_the_graph_equals_eager():
     np.testing.assert_array_equal(graph.current_estimate, eager.current_estimate)
     assert np.abs(corrections[-1]).max() > 0.0  # the commands did not match the model: it adapted
     assert np.abs(graph.current_estimate).max() > 0.0  # still across: the sway innovation went to the current
+
+
+def test_prediction_uses_the_wrench_the_thrusters_deliver():
+    """The RexROV2 backs 10 m with its own model as the plant, thrusters included: the full surge
+    command comes with yaw moments that the clipped allocation cannot all deliver (about -2200 of
+    -2500 N for seconds). Predicted with the delivered wrench, that shortfall is not learnt as a
+    current while the vehicle starts (predicted with the command: 0.12 m/s) nor as drag that then
+    lets the approach overshoot (0.07 m)."""
+    vehicle = load("rexrov2", variant="controller")
+    ctl = MPPIController(MPPIConfig(samples=256, adapt_damping=True), vehicle, make_state([-10.0, 0.0, -50.0]))
+    sim = model_plant(vehicle)
+    x, current, xs = sim.states[0], [], []
+    for _ in range(150):
+        x = sim.step(ctl.command(x), DT)[0]
+        current.append(np.linalg.norm(ctl.current_estimate))
+        xs.append(x[0])
+    assert max(current) < 0.05
+    assert min(xs) > -10.05

@@ -56,8 +56,8 @@ def stopping_point(v, x, force):
 def reference_costs(ctl, x0, plan, noise, samples, goals=None):
     """Costs of ``samples`` in float64; ``goals`` (T, 13): the desired state after each step (None:
     the goal at every step). With the config's ``tilt_weight`` the stage cost adds that times
-    |up(q) - up(q_g)|^2; with ``terminal_braking`` the terminal position error is taken at
-    :func:`stopping_point` (braking with the action limits)."""
+    |up(q) - up(q_g)|^2; with ``terminal_braking`` b the terminal position error is taken b of the
+    way to :func:`stopping_point` (braking with the action limits)."""
     cfg, v = ctl.config, ctl.vehicle
     q, qt = ctl.state_weights, ctl.terminal_weights  # the config's, or resolved for the vehicle
     lim, std = ctl.action_limits, ctl.noise_std
@@ -86,7 +86,7 @@ def reference_costs(ctl, x0, plan, noise, samples, goals=None):
         if np.isfinite(total):
             if cfg.terminal_braking:
                 x = x.copy()
-                x[:3] = stopping_point(v, x, lim[:3])
+                x[:3] += cfg.terminal_braking * (stopping_point(v, x, lim[:3]) - x[:3])
             e = err(x, cfg.horizon - 1)
             total += e @ (qt * e)
         out.append(total)
@@ -113,11 +113,13 @@ def test_rollout_costs_match_reference(with_obstacles):
         assert ctl.info.collided == np.sum(np.isinf(got))
 
 
-def test_braking_terminal_cost_and_tilt_weight_match_reference():
-    """The terminal position taken where the vehicle would stop, and the tilt term, against float64
-    (the kernel's Simpson rule for the braking distance is within 1 % of the integral)."""
+@pytest.mark.parametrize("braking", [True, 0.3])
+def test_braking_terminal_cost_and_tilt_weight_match_reference(braking):
+    """The terminal position taken where the vehicle would stop (True: 1) or that fraction of the way
+    there, and the tilt term, against float64 (the kernel's Simpson rule for the braking distance is
+    within 1 % of the integral)."""
     goal = make_goal([4.0, 1.0, -50.0], (0.0, 0.0, np.sin(0.6), np.cos(0.6)))
-    ctl = MPPIController(MPPIConfig(samples=64, noise_std=0.3, collision_margin=0.1, terminal_braking=True, tilt_weight=500.0),
+    ctl = MPPIController(MPPIConfig(samples=64, noise_std=0.3, collision_margin=0.1, terminal_braking=braking, tilt_weight=500.0),
                          rexrov2("controller"), goal)  # fmt: skip
     x0 = START.copy()
     x0[3:7] = [np.sin(0.1), 0.0, 0.0, np.cos(0.1)]  # rolled 0.2 rad
@@ -419,6 +421,7 @@ BAD_CONFIG = [
     ({"collision_margin": float("nan")}, ValueError, "collision_margin"),
     ({"tilt_weight": -1.0}, ValueError, r"tilt_weight must be a finite number >= 0"),
     ({"terminal_braking": "yes"}, TypeError, "terminal_braking"),
+    ({"terminal_braking": 1.5}, ValueError, r"terminal_braking \(fraction of the stopping distance\) must be a finite number >= 0 and <= 1"),
     ({"seed": -3}, ValueError, "seed"),
 ]
 

@@ -58,7 +58,7 @@ from ..structures import MeshObstacle
 from ..terrain import WorldBuffers, check_altitudes, check_seafloor, hull_bottom_depth
 from ..vehicles import Vehicle
 from ..vehicles.reading import parse_data, read_input
-from .estimator import observer
+from .estimator import delivered_wrench_model, observer
 from .health import DEFAULT_TIME_CONSTANT as HEALTH_TIME_CONSTANT
 from .health import ThrusterHealthEstimator
 
@@ -122,11 +122,13 @@ class MPPIConfig:
             RexROV2, which keeps the paper's numbers); :meth:`paper` pins the paper's.
         terminal_weights: diagonal weights (10) of the terminal cost, >= 0; None = 100 x the pose part
             of the (resolved) stage weights and zero on velocity, as the paper's code.
-        terminal_braking: score the terminal position where the vehicle would come to rest if it
-            braked at once with its action limits against the model's drag from the horizon's last
-            state (:func:`kernels.costs.stopping_point`), not where the horizon ends: a plan that
-            reaches the goal too fast to stop then costs its overshoot even when the horizon is
-            shorter than the time to stop. False: the paper's terminal cost.
+        terminal_braking: b in [0, 1] (True = 1, False = 0): score the terminal position at the
+            horizon's last position plus b times the distance the vehicle would cover if it braked at
+            once with its action limits against the model's drag (:func:`kernels.costs.stopping_point`),
+            not where the horizon ends: a plan that reaches the goal too fast to stop then costs (that
+            fraction of) its overshoot even when the horizon is shorter than the time to stop. 1 is
+            the whole stopping distance, the most cautious (slower approaches); 0 the paper's terminal
+            cost.
         tilt_weight: weight (>= 0) of the tilt away from the goal's, |up(q) - up(q_goal)|^2 (about
             the tilt angle squared, rad^2), in the stage cost, whatever the heading: the geodesic angle
             of ``state_weights`` hardly sees a roll while a large yaw error remains, which a vehicle
@@ -221,7 +223,7 @@ class MPPIConfig:
     noise_std: float | Sequence[float] | None = None
     state_weights: Sequence[float] | None = None
     terminal_weights: Sequence[float] | None = None
-    terminal_braking: bool = False
+    terminal_braking: float = 0.0
     tilt_weight: float = 0.0
     action_limits: Sequence[float] | None = None
     integrator: str = "rk2"
@@ -314,7 +316,9 @@ class MPPIConfig:
             raise ValueError(f"disturbance_time_constant must be >= dt = {self.dt:g} s, got {tau:g}")
         set_("disturbance_time_constant", tau)
         set_("adapt_damping", checks.flag("adapt_damping", self.adapt_damping))
-        set_("terminal_braking", checks.flag("terminal_braking", self.terminal_braking))
+        braking = self.terminal_braking  # True / False: 1 / 0 (the whole stopping distance, or none)
+        set_("terminal_braking", float(braking) if isinstance(braking, (bool, np.bool_))
+             else checks.number("terminal_braking (fraction of the stopping distance)", braking, low=0.0, high=1.0))
         set_("tilt_weight", checks.number("tilt_weight", self.tilt_weight, low=0.0, high=float(np.finfo(np.float32).max)))
         tau_a = checks.positive("adaptation_time_constant (s)", self.adaptation_time_constant)
         if tau_a < self.dt:
@@ -349,7 +353,7 @@ class MPPIConfig:
         0.01) x 25, i.e. heave five times the other axes, and the paper's Q
         (:data:`PAPER_STATE_WEIGHTS`, whatever the vehicle). ``changes`` override fields."""
         paper = dict(temperature=0.06, noise_std=PAPER_NOISE_STD, smoothing=None, tail="zeros",
-                     state_weights=PAPER_STATE_WEIGHTS, adapt_damping=False, terminal_braking=False, tilt_weight=0.0,
+                     state_weights=PAPER_STATE_WEIGHTS, adapt_damping=False, terminal_braking=0.0, tilt_weight=0.0,
                      estimate_disturbance=False, collision_body="point", vehicle_radius=0.0,
                      collision_margin=0.0)  # fmt: skip
         return cls(**{**paper, **changes})
@@ -744,7 +748,7 @@ class _MPPIBase:
             w.terminal_position, w.terminal_angle = wp.vec3(*qt[:3]), qt[3]
             w.terminal_twist = wp.spatial_vector(*qt[4:])
             w.braking_force = wp.vec3(*limits[:3])
-            w.braking = float(cfg.terminal_braking)
+            w.braking = cfg.terminal_braking
             w.stage_tilt = cfg.tilt_weight
             weights.append(w)
             std = self._noise_std[e] if not self._slots else np.ones(6)  # thruster space: action_std below
@@ -763,6 +767,8 @@ class _MPPIBase:
         self._observer = observer(enabled=cfg.estimate_disturbance, time_constant=cfg.disturbance_time_constant,
                                   bound=bound, action_scale=limits, dt=cfg.dt, method=method, vehicle=vehicle,
                                   adapt=cfg.adapt_damping, adaptation_time_constant=cfg.adaptation_time_constant)  # fmt: skip
+        self._actuators = delivered_wrench_model(vehicle, cfg.action_space == "wrench" and cfg.estimate_disturbance
+                                                 and cfg.adapt_damping, dev)  # fmt: skip
         # one filter per distinct smoothing setting; environment e uses filters[filter_index[e]]
         settings = list(dict.fromkeys(self._smoothing))
         filters = np.stack([savgol_matrix(T + 1, *s) if s else np.eye(T + 1) for s in settings])
@@ -822,6 +828,7 @@ class _MPPIBase:
             self._correction = wp.zeros(E, dtype=dynamics.ModelCorrection)  # the damping correction
             self._covariance = wp.zeros((E, 6), dtype=wp.mat22)  # its RLS covariance, per axis
             self._last_command = wp.zeros(E, dtype=wp.spatial_vector)  # the estimator's u_k-2 (N, N m)
+            self._delivered = wp.zeros(E, dtype=wp.spatial_vector)  # the thrusters' wrench at the last measurement
             self._previous = wp.zeros(E, dtype=dynamics.vec13)  # the observer's previous measurement
             self._previous_valid = wp.zeros(E, dtype=int)
             self._obstacles = wp.zeros((E, cfg.max_obstacles), dtype=kcosts.Obstacle)
@@ -1094,7 +1101,7 @@ class _MPPIBase:
             self._disturbance.write(rows, np.zeros((len(rows), 6)))
             for first, count in ([(0, self.n_envs)] if len(rows) == self.n_envs else [(e, 1) for e in rows]):
                 wp.launch(estimate.reset_estimate_kernel, dim=count, inputs=[self._observer, first],
-                          outputs=[self._correction, self._covariance, self._last_command], device=self.device)  # fmt: skip
+                          outputs=[self._correction, self._covariance, self._last_command, self._delivered], device=self.device)  # fmt: skip
         self._last_out[rows] = 0.0
         self._warned[rows] = False
         if self._health_estimator is not None:
@@ -1120,9 +1127,9 @@ class _MPPIBase:
 
     def _launch_observe(self, record: bool = False) -> wp.Launch | None:
         return wp.launch(estimate.observe_kernel, dim=self.n_envs,
-                         inputs=[self._model, self._observer, self._x0, self._current.array, self._out],
+                         inputs=[self._model, self._observer, self._actuators, self._x0, self._current.array, self._out],
                          outputs=[self._previous, self._previous_valid, self._disturbance.array, self._correction,
-                                  self._covariance, self._last_command, self._hold],
+                                  self._covariance, self._last_command, self._delivered, self._hold],
                          device=self.device, record_cmd=record)  # fmt: skip
 
     def _launch_reference(self, record: bool = False) -> wp.Launch | None:
