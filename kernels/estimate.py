@@ -18,7 +18,6 @@ from .dynamics import (
     twist_acceleration,
     vec13,
 )
-from .plant import Actuators, allocate, delivered_wrench
 
 wp.set_module_options({"enable_backward": False})
 
@@ -43,8 +42,8 @@ class Observer:
     steady: float  # with adapt: the constant of axis i is updated only while |u_k-1 - u_k-2|_i <= steady x limit_i
     prior: wp.vec2  # P_0 (and the cap of P's diagonal): variances of the normalised linear and quadratic parameters
     current_gain: float  # with adapt: p = alpha / (1 - alpha), the current filter's gain k = p r / (1 + p r^2)
-    lag_decay: float  # exp(-dt / t_lag): the thrusters' first-order lag over a period (0: no lag)
-    lag_mean: float  # the lag's mean distance to its command over a period, as a fraction of it at the start
+    lag_decay: float  # with adapt: exp(-dt / t_lag), the thrusters' first-order lag over a period (0: no lag)
+    lag_mean: float  # with adapt: the lag's mean distance to its command over a period, as a fraction of it at the start
 
 
 @wp.func
@@ -99,7 +98,6 @@ def reset_estimate_kernel(
 def observe_kernel(
     model: VehicleModel,
     obs: Observer,
-    act: Actuators,
     x0: wp.array(dtype=vec13),
     current: wp.array(dtype=wp.vec3),
     out: wp.array2d(dtype=float),
@@ -125,13 +123,9 @@ def observe_kernel(
     d = disturbance[env]
     u = wp.spatial_vector(out[env, 0], out[env, 1], out[env, 2], out[env, 3], out[env, 4], out[env, 5])
     du = u - last_command[env]  # the command's change: thruster lag makes the innovation unreliable
-    tau_end = u  # the wrench the thrusters deliver at the end of the period (and its mean over it)
-    tau = u
-    if act.enabled != 0:  # the pinv allocation, each thrust clipped, then the thrusters' lag
-        target = delivered_wrench(act, allocate(act, u))
-        start = delivered[env]
-        tau = target + obs.lag_mean * (start - target)
-        tau_end = target + obs.lag_decay * (start - target)
+    # the wrench the thrusters' lag delivers: its mean over the period and its value at the end
+    tau = u + obs.lag_mean * (delivered[env] - u)
+    tau_end = u + obs.lag_decay * (delivered[env] - u)
     if obs.gain > 0.0 and valid[env] != 0:
         held = int(1)
         p = previous[env]

@@ -1,6 +1,8 @@
 """Learning how the real vehicle moves: defaults that fit the controller's vehicle, and the online
 model correction (velocity-dependent damping plus a constant wrench)."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import warp as wp
@@ -71,9 +73,13 @@ def surge_back_and_forth(ctl, sim, steps, noise=None, rng=None):
     return np.array(out), x
 
 
-def model_plant(vehicle):
-    # the model's own integrator, with the vehicle's thrusters (allocation, limits, lag) sub-stepped
-    sim = Simulator(vehicle, physics_dt=DT / 10, integrator="rk2")
+def model_plant(vehicle, current=None):
+    """The controller's own model (its integrator, sub-stepped at dt / 10) with its thrusters' lag, and
+    thrust limits three times the file's, so that every commanded wrench is delivered (the
+    estimator's prediction has the lag, not the allocation's limits: see estimator.py)."""
+    thr = dataclasses.replace(vehicle.thrusters, max_thrust=3.0 * vehicle.thrusters.max_thrust,
+                              min_thrust=3.0 * vehicle.thrusters.min_thrust)  # fmt: skip
+    sim = Simulator(dataclasses.replace(vehicle, thrusters=thr), physics_dt=DT / 10, integrator="rk2", current=current)
     sim.reset(make_state([0.0, 0.0, -50.0]))
     return sim
 
@@ -106,8 +112,7 @@ def test_still_vehicle_learns_an_unknown_current():
     force = {}
     for adapt in (True, False):
         ctl = MPPIController(MPPIConfig(samples=256, adapt_damping=adapt), vehicle, hold)
-        sim = Simulator(vehicle, physics_dt=DT / 10, integrator="rk2", current=true)
-        sim.reset(hold)
+        sim = model_plant(vehicle, current=true)
         x = sim.states[0]
         for _ in range(300):
             u = ctl.command(x)
@@ -242,12 +247,10 @@ def test_cuda_correction_inside_the_graph_equals_eager():
     assert np.abs(graph.current_estimate).max() > 0.0  # still across: the sway innovation went to the current
 
 
-def test_prediction_uses_the_wrench_the_thrusters_deliver():
-    """The RexROV2 backs 10 m with its own model as the plant, thrusters included: the full surge
-    command comes with yaw moments that the clipped allocation cannot all deliver (about -2200 of
-    -2500 N for seconds). Predicted with the delivered wrench, that shortfall is not learnt as a
-    current while the vehicle starts (predicted with the command: 0.12 m/s) nor as drag that then
-    lets the approach overshoot (0.07 m)."""
+def test_prediction_uses_the_wrench_the_thrusters_lag_delivers():
+    """The RexROV2 backs 10 m with its own model as the plant, thrusters included: predicted with the
+    wrench the thrusters' lag delivers, the start is not learnt as a current (predicted with the
+    command: 0.12 m/s) that then lets the approach overshoot (0.07 m)."""
     vehicle = load("rexrov2", variant="controller")
     ctl = MPPIController(MPPIConfig(samples=256, adapt_damping=True), vehicle, make_state([-10.0, 0.0, -50.0]))
     sim = model_plant(vehicle)

@@ -65,22 +65,22 @@ environment kernel inside the CUDA graph; nothing is allocated per command.
 :attr:`~warp_mppi.control.MPPIController.model_correction` reads it, the recorder logs it
 (``plots/model_correction``) and the ROS 2 status carries it.
 
-**The wrench the thrusters deliver** (with the damping correction, in the wrench action space, on a
-vehicle with thrusters). The innovation is only as good as the wrench the prediction assumes. A
-planned wrench can ask for more than the thrusters give: the pseudo-inverse allocation that the
-simulator, the ROS 2 node and the MAVLink bridge use clips each thrust to its limits, so a full
-surge command with a yaw moment delivers less surge (the RexROV2's 'back' task: -2170 N of -2500 N
-for 3 s), and each thrust follows its command with a first-order lag. Taken for the commanded wrench,
-that shortfall is learnt as a current while the vehicle is still (0.07 m/s) and as drag while it
-moves, both wrong once the command leaves saturation. So the prediction uses
+**The thrusters' lag** (with the damping correction, on a vehicle whose file gives thruster time
+constants). Each thrust follows its command with a first-order lag, which the rollouts leave out: a
+transient that averages out over a plan, but over one period the innovation of a changing command
+is mostly lag (the RexROV2 starting a 10 m transit: 80-125 N of its first 900-2000 N), which a still
+vehicle then learnt as a current (0.07 m/s in still water). So the prediction uses the wrench the
+lag delivers over the period, applied to the wrench with the longest of the thrusters' time
+constants ``t_lag`` (exact when they share one, as in the shipped files):
 
-    tau_k = B clip(B^+ u_k) + m (tau_k-1,end - B clip(B^+ u_k)),   tau_k,end = B clip(B^+ u_k) + a (tau_k-1,end - B clip(B^+ u_k)),
+    tau_k = u_k + m (w_k-1 - u_k),   w_k = u_k + a (w_k-1 - u_k),   a = exp(-dt / t_lag),   m = t_lag / dt (1 - a),
 
-``a = exp(-dt / t_lag)`` and ``m = t_lag / dt (1 - a)`` the lag's decay and its mean over a period
-(``t_lag`` the longest of the thrusters' time constants, the lag applied to the wrench: exact when
-the thrusters share a time constant, as in the shipped files). The rollouts keep planning with the
-commanded wrench (the paper's box limits); the constant-only estimate keeps the commanded wrench too,
-as its "headwind" in a saturated transit is what its tables were measured with.
+``w`` the lagged wrench at the end of a period, ``m`` the lag's mean over one. What the allocation
+cannot deliver (the pseudo-inverse with each thrust clipped to its limits: a full surge command with
+yaw moments) is *not* taken out: that shortfall persists while the command saturates and the rollouts,
+which plan the wrench within box limits, get it wrong too, so the estimate must keep taking it (with
+the clipped wrench in the prediction the planner, left optimistic, grazed cylinders in currents).
+Without the damping correction the prediction uses the command, as before.
 
 **Current** (with the damping correction). An unknown water current is, to a vehicle that moves
 through it, a force that changes with its velocity: learnt as a constant wrench, it is wrong as soon
@@ -117,7 +117,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from ..kernels import estimate, plant
+from ..kernels import estimate
 from ..vehicles import Vehicle
 
 
@@ -181,26 +181,8 @@ def observer(*, enabled: bool, time_constant: float, bound: np.ndarray, action_s
     o.prior = wp.vec2(DAMPING_PRIOR[0] * p_constant, DAMPING_PRIOR[1] * p_constant)
     o.current_gain = p_constant
     thr = vehicle.thrusters
-    tc = float(np.max(thr.time_constant)) if thr is not None and thr.count else 0.0
+    tc = float(np.max(thr.time_constant)) if o.adapt and thr is not None and thr.count else 0.0
     o.lag_decay = float(np.exp(-dt / tc)) if tc > 0.0 else 0.0
     o.lag_mean = tc / dt * (1.0 - o.lag_decay) if tc > 0.0 else 0.0
     return o
 
-
-def delivered_wrench_model(vehicle: Vehicle, enabled: bool, device) -> plant.Actuators:
-    """The thrusters of ``vehicle`` for the estimator's prediction: with ``enabled`` (the wrench space,
-    a vehicle with thrusters) it predicts with the wrench that the pseudo-inverse allocation, each
-    thrust clipped to its limits, delivers for the command (what the simulator, the ROS 2 node and the
-    MAVLink bridge send), not with the command itself."""
-    thr = vehicle.thrusters
-    act = plant.Actuators()
-    on = bool(enabled) and thr is not None and thr.count > 0
-    act.count = thr.count if on else 1
-    act.allocation = wp.array(thr.allocation_matrix if on else np.zeros((6, 1)), dtype=float, device=device)
-    act.allocation_pinv = wp.array(thr.allocation_pinv if on else np.zeros((1, 6)), dtype=float, device=device)
-    act.max_thrust = wp.array(thr.max_thrust if on else np.zeros(1), dtype=float, device=device)
-    act.min_thrust = wp.array(thr.min_thrust if on else np.zeros(1), dtype=float, device=device)
-    act.time_constant = wp.array(np.zeros(act.count), dtype=float, device=device)
-    act.mode = plant.ALLOC_CLIP
-    act.enabled = int(on)
-    return act

@@ -58,7 +58,7 @@ from ..structures import MeshObstacle
 from ..terrain import WorldBuffers, check_altitudes, check_seafloor, hull_bottom_depth
 from ..vehicles import Vehicle
 from ..vehicles.reading import parse_data, read_input
-from .estimator import delivered_wrench_model, observer
+from .estimator import observer
 from .health import DEFAULT_TIME_CONSTANT as HEALTH_TIME_CONSTANT
 from .health import ThrusterHealthEstimator
 
@@ -767,8 +767,6 @@ class _MPPIBase:
         self._observer = observer(enabled=cfg.estimate_disturbance, time_constant=cfg.disturbance_time_constant,
                                   bound=bound, action_scale=limits, dt=cfg.dt, method=method, vehicle=vehicle,
                                   adapt=cfg.adapt_damping, adaptation_time_constant=cfg.adaptation_time_constant)  # fmt: skip
-        self._actuators = delivered_wrench_model(vehicle, cfg.action_space == "wrench" and cfg.estimate_disturbance
-                                                 and cfg.adapt_damping, dev)  # fmt: skip
         # one filter per distinct smoothing setting; environment e uses filters[filter_index[e]]
         settings = list(dict.fromkeys(self._smoothing))
         filters = np.stack([savgol_matrix(T + 1, *s) if s else np.eye(T + 1) for s in settings])
@@ -828,7 +826,7 @@ class _MPPIBase:
             self._correction = wp.zeros(E, dtype=dynamics.ModelCorrection)  # the damping correction
             self._covariance = wp.zeros((E, 6), dtype=wp.mat22)  # its RLS covariance, per axis
             self._last_command = wp.zeros(E, dtype=wp.spatial_vector)  # the estimator's u_k-2 (N, N m)
-            self._delivered = wp.zeros(E, dtype=wp.spatial_vector)  # the thrusters' wrench at the last measurement
+            self._delivered = wp.zeros(E, dtype=wp.spatial_vector)  # the lagged wrench at the last measurement
             self._previous = wp.zeros(E, dtype=dynamics.vec13)  # the observer's previous measurement
             self._previous_valid = wp.zeros(E, dtype=int)
             self._obstacles = wp.zeros((E, cfg.max_obstacles), dtype=kcosts.Obstacle)
@@ -1127,7 +1125,7 @@ class _MPPIBase:
 
     def _launch_observe(self, record: bool = False) -> wp.Launch | None:
         return wp.launch(estimate.observe_kernel, dim=self.n_envs,
-                         inputs=[self._model, self._observer, self._actuators, self._x0, self._current.array, self._out],
+                         inputs=[self._model, self._observer, self._x0, self._current.array, self._out],
                          outputs=[self._previous, self._previous_valid, self._disturbance.array, self._correction,
                                   self._covariance, self._last_command, self._delivered, self._hold],
                          device=self.device, record_cmd=record)  # fmt: skip
