@@ -206,9 +206,11 @@ def observe_kernel(
     q = state_quat(x)
     f_b = wp.quat_rotate_inv(q, spatial_top(d))
     load = restoring_wrench(model, q) + wp.spatial_vector(f_b[0], f_b[1], f_b[2], d[3], d[4], d[5])
-    if obs.adapt != 0:  # the corrected model's whole load on a still vehicle, its current's drag included
-        corr = correction[env]
-        c = model_current(current[env], corr)
+    corr = correction[env]
+    c = model_current(current[env], corr)
+    if obs.adapt != 0 or current_flag(c) != 0:
+        # the (corrected) model's whole load on a still vehicle, the drag of its current (known or
+        # estimated) included; without a current and adaptation the sum above, bit for bit
         m = corrected_model(model, corr)
         load = mass_times(model, twist_acceleration(m, q, wp.spatial_vector(), wp.spatial_vector(), c, d,
                                                     current_flag(c)))  # fmt: skip

@@ -105,8 +105,9 @@ which the damping correction then takes in part. :attr:`~warp_mppi.control.MPPIC
 reads it.
 
 The same kernel writes the holding wrench ``-(g_rest(q_k) + [R^T f; m])``: what keeps the model still
-at the measured attitude against its restoring force and the estimated disturbance (with the damping
-correction: the corrected model's whole load on a still vehicle, the drag of its current included). With
+at the measured attitude against its restoring force and the estimated disturbance (with a current,
+known or estimated, or with the damping correction: the corrected model's whole load on a still
+vehicle, the drag of its current included). With
 ``MPPIConfig(tail="hover")`` the step appended to the plan after the shift starts there instead of at
 zero: without it a heavy model's appended steps mean "sink", and the few updates each step gets
 before it is applied leave a steady offset.

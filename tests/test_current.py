@@ -1,0 +1,41 @@
+"""A water current the controller is told (``set_current``): the holding wrench of the tail "hover"
+against the independent float64 reference (tests/reference.py)."""
+
+import numpy as np
+import pytest
+import reference as ref
+from scipy.spatial.transform import Rotation
+
+from warp_mppi import load
+from warp_mppi.control import MPPIConfig, MPPIController
+from warp_mppi.state import make_goal, make_state
+
+
+def holding_wrench(v, x, current):
+    """The body wrench that keeps a still vehicle (twist 0) still in ``current``: tau with nu_dot = 0,
+    -(M_RB + M_A) nu_dot(tau = 0)."""
+    still = x.copy()
+    still[7:] = 0.0
+    mass = ref.mass_rigid_body(v) + v.added_mass
+    return -mass @ ref.derivative(v, still, np.zeros(6), current)[7:]
+
+
+@pytest.mark.parametrize("name", ["rexrov2", "bluerov2-heavy"])
+def test_hover_tail_holds_the_model_still_in_a_known_current(name):
+    """The step appended after the shift (``tail="hover"``, no smoothing: the plan's last row) is the
+    wrench that holds the model still at the measured attitude, the drag of the current it was told
+    included: without it, it pushes against the restoring force only, and the end of every plan
+    drifts with the current."""
+    v = load(name, variant="controller")
+    current = np.array([0.25, -0.15, 0.0]) * (0.5 if name == "bluerov2-heavy" else 1.0)
+    q = Rotation.from_euler("ZYX", [2.0, -0.03, 0.05]).as_quat()  # xyzw: heading across the current, slightly tilted
+    x = make_state([0.0, 0.0, -50.0], q)
+    cfg = MPPIConfig(samples=32, horizon=4, smoothing=None, tail="hover", estimate_disturbance=False)
+    ctl = MPPIController(cfg, v, make_goal([0.0, 0.0, -50.0]))
+    ctl.set_current(current)
+    ctl.command(x)
+    want = holding_wrench(v, x, current)
+    assert np.all(np.abs(want) < ctl.action_limits)  # within the limits: the tail is not clipped
+    drag = want - holding_wrench(v, x, np.zeros(3))
+    assert np.linalg.norm(drag[:2]) > 0.5  # N: the current's share is not negligible
+    np.testing.assert_allclose(ctl.plan[-1], want, rtol=1e-4, atol=1e-3 * np.linalg.norm(want))
