@@ -1,14 +1,35 @@
-"""A water current the controller is told (``set_current``): the holding wrench of the tail "hover"
-against the independent float64 reference (tests/reference.py)."""
+"""A water current: the model's current terms for every shipped vehicle, and the holding wrench of
+the tail "hover" with a current the controller is told (``set_current``), against the independent
+float64 reference (tests/reference.py)."""
 
 import numpy as np
 import pytest
 import reference as ref
 from scipy.spatial.transform import Rotation
 
-from warp_mppi import load
+from warp_mppi import load, model
 from warp_mppi.control import MPPIConfig, MPPIController
 from warp_mppi.state import make_goal, make_state
+from warp_mppi.vehicles import builtin_vehicles
+
+
+@pytest.mark.parametrize("name", builtin_vehicles())
+@pytest.mark.parametrize("variant", ["plant", "controller"])
+def test_current_terms_of_every_shipped_vehicle_match_reference(name, variant):
+    """Relative-velocity damping, added-mass Coriolis C_A(nu_r) nu_r and the turning body-frame current
+    M_A [-omega x R^T v_c; 0], on rotating states (the reference's derivative with and without the
+    current, so that the current's share itself is compared)."""
+    v = load(name, variant=variant)
+    rng = np.random.default_rng(5)
+    x = ref.random_states(rng, 200)
+    x[:, 7:] *= 0.3 if name != "rexrov2" else 1.0  # a small vehicle moves slower
+    u = rng.uniform(-1, 1, (200, 6)) * np.asarray(v.action_limits)
+    current = np.array([0.2, -0.3, 0.05])
+    got = model.derivative(v, x, u, current=current) - model.derivative(v, x, u)
+    want = np.array([ref.derivative(v, xi, ui, current) - ref.derivative(v, xi, ui) for xi, ui in zip(x, u)])
+    scale = np.abs(want[:, 7:]).max(axis=0)
+    assert np.all(scale > 0.0)
+    np.testing.assert_allclose(got[:, 7:] / scale, want[:, 7:] / scale, rtol=0.0, atol=2e-3)
 
 
 def holding_wrench(v, x, current):
