@@ -150,16 +150,34 @@ def restoring_wrench(model: VehicleModel, q: wp.quat):
 
 
 @wp.func
-def twist_acceleration(
-    model: VehicleModel, q: wp.quat, nu: wp.spatial_vector, tau: wp.spatial_vector, current: wp.vec3,
-    disturbance: wp.spatial_vector, has_current: int,
-):
-    """Body-frame acceleration nu_dot (6) for unit quaternion ``q``, twist ``nu``, wrench ``tau``, world
-    current ``current`` (m/s) and disturbance ``disturbance`` (world force N, body moment N m).
+def current_drag_about(model: VehicleModel, nu: wp.spatial_vector, v_c: wp.vec3, about: wp.spatial_vector):
+    """The damping D(nu_r) nu_r with the current's share of its quadratic part linearised about the
+    twist ``about``: ``D_lin nu_r + D_quad (|nu| nu) + D_quad (h(a) + h'(a) (nu - a))``, with
+    ``h(n) = |n_r| n_r - |n| n`` per component (``n_r = n - [v_c; 0]``, ``v_c`` the body-frame current)
+    and ``h'(a) = 2 (|a_r| - |a|)``. Exact at ``nu = about``; the vehicle's own quadratic drag (odd in nu)
+    and the linear damping stay exact. See :func:`twist_acceleration_about`."""
+    vc6 = wp.spatial_vector(v_c[0], v_c[1], v_c[2], 0.0, 0.0, 0.0)
+    nu_r = nu - vc6
+    a_r = about - vc6
+    share = wp.cw_mul(wp.abs(a_r), a_r) - wp.cw_mul(wp.abs(about), about)
+    share += wp.cw_mul(2.0 * (wp.abs(a_r) - wp.abs(about)), nu - about)
+    quadratic = wp.cw_mul(wp.abs(nu), nu) + share
+    if model.damping_diagonal != 0:
+        return wp.cw_mul(model.damping_linear, nu_r) + wp.cw_mul(model.damping_quadratic, quadratic)
+    return model.damping_linear_full * nu_r + model.damping_quadratic_full * quadratic
 
-    ``has_current`` is :func:`current_flag` of ``current`` (0: the current terms are skipped), passed in
-    so that a caller computes it once per current, and the CPU lanes rollout as a constant: a branch on
-    data inside its lane loop would keep LLVM from vectorising it."""
+
+@wp.func
+def twist_acceleration_about(
+    model: VehicleModel, q: wp.quat, nu: wp.spatial_vector, tau: wp.spatial_vector, current: wp.vec3,
+    disturbance: wp.spatial_vector, has_current: int, about: wp.spatial_vector, linearised: int,
+):
+    """:func:`twist_acceleration`; with ``linearised`` 1 (and a current) the current's share of the
+    quadratic damping linearised about the twist ``about`` (:func:`current_drag_about`), the rollouts'
+    model: there ``about`` is the noise-free plan's twist at the step, so that the sampled noise, which
+    spreads the samples' velocities about it, cannot rectify the current's drag into a mean force (the
+    drag of a still vehicle in a current is even in its velocity to second order: the samples of a plan
+    that holds still would drift downstream on average, and the plan would hold upstream)."""
     v = spatial_top(nu)
     w = spatial_bottom(nu)
     v_c = wp.vec3()
@@ -182,7 +200,9 @@ def twist_acceleration(
     c_ang = wp.cross(v, a1_rb) + wp.cross(v_r, a1_a) + wp.cross(w, a2)
     coriolis = wp.spatial_vector(c_lin[0], c_lin[1], c_lin[2], c_ang[0], c_ang[1], c_ang[2])
     damping = wp.spatial_vector()
-    if model.damping_diagonal != 0:
+    if has_current != 0 and linearised != 0:
+        damping = current_drag_about(model, nu, v_c, about)
+    elif model.damping_diagonal != 0:
         damping = wp.cw_mul(model.damping_linear + wp.cw_mul(model.damping_quadratic, wp.abs(nu_r)), nu_r)
     else:
         damping = model.damping_linear_full * nu_r + model.damping_quadratic_full * wp.cw_mul(wp.abs(nu_r), nu_r)
@@ -198,24 +218,48 @@ def twist_acceleration(
 
 
 @wp.func
-def state_derivative(
-    model: VehicleModel, x: vec13, tau: wp.spatial_vector, current: wp.vec3, disturbance: wp.spatial_vector,
-    has_current: int,
+def twist_acceleration(
+    model: VehicleModel, q: wp.quat, nu: wp.spatial_vector, tau: wp.spatial_vector, current: wp.vec3,
+    disturbance: wp.spatial_vector, has_current: int,
 ):
-    """x_dot (13) of state ``x`` under body wrench ``tau``, current and disturbance (see module doc);
-    ``has_current`` as :func:`twist_acceleration`."""
+    """Body-frame acceleration nu_dot (6) for unit quaternion ``q``, twist ``nu``, wrench ``tau``, world
+    current ``current`` (m/s) and disturbance ``disturbance`` (world force N, body moment N m).
+
+    ``has_current`` is :func:`current_flag` of ``current`` (0: the current terms are skipped), passed in
+    so that a caller computes it once per current, and the CPU lanes rollout as a constant: a branch on
+    data inside its lane loop would keep LLVM from vectorising it."""
+    return twist_acceleration_about(model, q, nu, tau, current, disturbance, has_current, wp.spatial_vector(),
+                                    0)  # fmt: skip
+
+
+@wp.func
+def state_derivative_about(
+    model: VehicleModel, x: vec13, tau: wp.spatial_vector, current: wp.vec3, disturbance: wp.spatial_vector,
+    has_current: int, about: wp.spatial_vector, linearised: int,
+):
+    """:func:`state_derivative` with ``about`` and ``linearised`` as :func:`twist_acceleration_about`."""
     q = state_quat(x)
     nu = state_twist(x)
     v = spatial_top(nu)
     w = spatial_bottom(nu)
     p_dot = wp.quat_rotate(q, v)
     q_dot = 0.5 * (q * wp.quat(w[0], w[1], w[2], 0.0))
-    nu_dot = twist_acceleration(model, q, nu, tau, current, disturbance, has_current)
+    nu_dot = twist_acceleration_about(model, q, nu, tau, current, disturbance, has_current, about, linearised)
     return vec13(
         p_dot[0], p_dot[1], p_dot[2],
         q_dot[0], q_dot[1], q_dot[2], q_dot[3],
         nu_dot[0], nu_dot[1], nu_dot[2], nu_dot[3], nu_dot[4], nu_dot[5],
     )  # fmt: skip
+
+
+@wp.func
+def state_derivative(
+    model: VehicleModel, x: vec13, tau: wp.spatial_vector, current: wp.vec3, disturbance: wp.spatial_vector,
+    has_current: int,
+):
+    """x_dot (13) of state ``x`` under body wrench ``tau``, current and disturbance (see module doc);
+    ``has_current`` as :func:`twist_acceleration`."""
+    return state_derivative_about(model, x, tau, current, disturbance, has_current, wp.spatial_vector(), 0)
 
 
 @wp.func
@@ -230,22 +274,32 @@ def normalize_state_quat(x: vec13):
 
 
 @wp.func
+def integrate_about(
+    model: VehicleModel, x: vec13, tau: wp.spatial_vector, current: wp.vec3, disturbance: wp.spatial_vector,
+    dt: float, method: int, has_current: int, about: wp.spatial_vector, linearised: int,
+):
+    """:func:`integrate` with ``about`` and ``linearised`` as :func:`twist_acceleration_about` (the same
+    ``about`` in every stage of the step)."""
+    k1 = state_derivative_about(model, x, tau, current, disturbance, has_current, about, linearised)
+    if method == EULER:
+        return normalize_state_quat(x + dt * k1)
+    if method == RK2:
+        k2 = state_derivative_about(model, x + dt * k1, tau, current, disturbance, has_current, about, linearised)
+        return normalize_state_quat(x + (0.5 * dt) * (k1 + k2))
+    k2 = state_derivative_about(model, x + (0.5 * dt) * k1, tau, current, disturbance, has_current, about, linearised)
+    k3 = state_derivative_about(model, x + (0.5 * dt) * k2, tau, current, disturbance, has_current, about, linearised)
+    k4 = state_derivative_about(model, x + dt * k3, tau, current, disturbance, has_current, about, linearised)
+    return normalize_state_quat(x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4))
+
+
+@wp.func
 def integrate(
     model: VehicleModel, x: vec13, tau: wp.spatial_vector, current: wp.vec3, disturbance: wp.spatial_vector,
     dt: float, method: int, has_current: int,
 ):
     """One step of length ``dt`` (s) with ``method`` EULER, RK2 (Heun) or RK4; renormalises q.
     ``has_current``: :func:`current_flag` of ``current``."""
-    k1 = state_derivative(model, x, tau, current, disturbance, has_current)
-    if method == EULER:
-        return normalize_state_quat(x + dt * k1)
-    if method == RK2:
-        k2 = state_derivative(model, x + dt * k1, tau, current, disturbance, has_current)
-        return normalize_state_quat(x + (0.5 * dt) * (k1 + k2))
-    k2 = state_derivative(model, x + (0.5 * dt) * k1, tau, current, disturbance, has_current)
-    k3 = state_derivative(model, x + (0.5 * dt) * k2, tau, current, disturbance, has_current)
-    k4 = state_derivative(model, x + dt * k3, tau, current, disturbance, has_current)
-    return normalize_state_quat(x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4))
+    return integrate_about(model, x, tau, current, disturbance, dt, method, has_current, wp.spatial_vector(), 0)
 
 
 @wp.kernel

@@ -4,8 +4,8 @@ import warp as wp
 
 from .costs import CostWeights, Obstacle, collision_depth, stage_cost, terminal_cost
 from .dynamics import (
-    ModelCorrection, VehicleModel, corrected_model, current_flag, integrate, model_current, state_position,
-    state_quat, vec13,
+    ModelCorrection, VehicleModel, corrected_model, current_flag, integrate, integrate_about, model_current,
+    state_position, state_quat, state_twist, vec13,
 )  # fmt: skip
 from .terrain import World, altitude_cost, altitude_goal, body_world_depth
 from .thrusters import ThrusterSpace, slot_wrench, thruster_columns, thruster_matrix
@@ -121,9 +121,12 @@ def sample_step(
     disturbance: wp.spatial_vector,
     method: int,
     has_current: int,
+    about: wp.spatial_vector,
 ):
     """One step of one sample: the action u_mean + eps (clipped, scaled), the state integrated over
-    ``sampling.dt`` with integrator ``method``, and the stage plus control cost
+    ``sampling.dt`` with integrator ``method`` (the current's drag linearised about the twist
+    ``about``, the noise-free plan's at the step: :func:`~kernels.dynamics.twist_acceleration_about`),
+    and the stage plus control cost
     q(x_t+1, goal) + lambda u_mean^T Sigma^-1 eps, ``goal`` the reference of the step. Returns
     (x_t+1, cost).
 
@@ -133,7 +136,7 @@ def sample_step(
     vectorised lane loop. The altitude rule's change of the stage cost is added after it
     (:func:`~kernels.terrain.altitude_cost`)."""
     tau = wp.cw_mul(clip_action(u_mean + eps), sampling.action_scale)
-    y = integrate(model, x, tau, current, disturbance, sampling.dt, method, has_current)
+    y = integrate_about(model, x, tau, current, disturbance, sampling.dt, method, has_current, about, 1)
     c = stage_cost(y, goal, weights) + wp.dot(wp.cw_mul(sampling.control_weight, u_mean), eps)
     return y, c
 
@@ -185,6 +188,7 @@ class RolloutInputs:
     action_std: wp.array2d(dtype=wp.spatial_vector)
     action_weight: wp.array2d(dtype=wp.spatial_vector)
     health: wp.array2d(dtype=float)
+    nominal: wp.array2d(dtype=vec13)  # (E, T + 1) the noise-free plan from x0 (plan_rollout_kernel, launched first)
 
 
 @wp.func
@@ -210,6 +214,7 @@ def thruster_step(
     disturbance: wp.spatial_vector,
     method: int,
     has_current: int,
+    about: wp.spatial_vector,
 ):
     """:func:`sample_step` of the thruster space: slots u_j + e_j (j < ``slots``, at most 3) through
     the thruster columns (kernels/thrusters.py) to the wrench, the state integrated over
@@ -223,7 +228,7 @@ def thruster_step(
     if slots > 2:
         tau = tau + slot_wrench(forward, reverse, u2 + e2, 2)
         ctrl = ctrl + wp.dot(wp.cw_mul(w2, u2), e2)
-    y = integrate(model, x, tau, current, disturbance, sampling.dt, method, has_current)
+    y = integrate_about(model, x, tau, current, disturbance, sampling.dt, method, has_current, about, 1)
     return y, stage_cost(y, goal, weights) + ctrl
 
 
@@ -273,11 +278,12 @@ def rollout_kernel(args: RolloutInputs, sample_offset: int):
     eps = wp.spatial_vector()
     for t in range(horizon):
         g = args.reference[e, t]
+        about = state_twist(args.nominal[e, t])
         step_cost = float(0.0)
         if slots == 0:
             eps = coloured_noise(sample_noise(s, k, t, horizon, sp.noise_std), eps, sp, t)
             args.noise[e, t, k] = eps
-            x, step_cost = sample_step(model, w, sp, x, g, args.plan[e, t], eps, c, d, sp.method, has_c)
+            x, step_cost = sample_step(model, w, sp, x, g, args.plan[e, t], eps, c, d, sp.method, has_c, about)
         else:
             u = wp.spatial_vector()
             ep = wp.spatial_vector()
@@ -303,7 +309,8 @@ def rollout_kernel(args: RolloutInputs, sample_offset: int):
                 u2 = args.plan[e, t * slots + 2]
                 w2 = args.action_weight[e, 2]
             x, step_cost = thruster_step(model, w, sp, forward, reverse, x, g, u, u1, u2, ep, e1, e2,
-                                         args.action_weight[e, 0], w1, w2, slots, c, d, sp.method, has_c)  # fmt: skip
+                                         args.action_weight[e, 0], w1, w2, slots, c, d, sp.method, has_c,
+                                         about)  # fmt: skip
         p = state_position(x)
         if args.store_positions != 0:
             args.positions[e, k, t + 1] = p

@@ -36,7 +36,7 @@ per lane from the vector loop.
 import warp as wp
 
 from .costs import obstacle_distance, sphere_center, terminal_cost
-from .dynamics import corrected_model, current_flag, model_current, state_position, state_quat, vec13
+from .dynamics import corrected_model, current_flag, model_current, state_position, state_quat, state_twist, vec13
 from .rollout import (
     ESCAPE_STEP, RolloutInputs, coloured_noise, sample_noise, sample_noise_part, sample_step, thruster_step,
 )
@@ -156,6 +156,7 @@ def make_kernel(
         reverse = thruster_columns(args.thrusters, args.health, e, False)
         for t in range(horizon):
             g = args.reference[e, t]
+            about = state_twist(args.nominal[e, t])  # the noise-free plan's twist: the current's drag's linearisation
             if wp.static(SLOTS == 0):
                 u_mean = args.plan[e, t]
                 # the step of every lane: noise, action, integration, stage cost (vectorised)
@@ -166,7 +167,7 @@ def make_kernel(
                         X[0, l], X[1, l], X[2, l], X[3, l], X[4, l], X[5, l], X[6, l],
                         X[7, l], X[8, l], X[9, l], X[10, l], X[11, l], X[12, l],
                     )  # fmt: skip
-                    y, cost = sample_step(model, w, sp, xl, g, u_mean, eps, c, d, method, has_current)
+                    y, cost = sample_step(model, w, sp, xl, g, u_mean, eps, c, d, method, has_current, about)
                     live = hit[l] == LIVE
                     for i in range(13):
                         X[i, l] = wp.where(live, y[i], xl[i])  # a collided lane holds its state
@@ -208,7 +209,7 @@ def make_kernel(
                         X[7, l], X[8, l], X[9, l], X[10, l], X[11, l], X[12, l],
                     )  # fmt: skip
                     y, cost = thruster_step(model, w, sp, forward, reverse, xl, g, u0, u1, u2, ep0, ep1, ep2,
-                                            w0, w1, w2, SLOTS, c, d, method, has_current)  # fmt: skip
+                                            w0, w1, w2, SLOTS, c, d, method, has_current, about)  # fmt: skip
                     live = hit[l] == LIVE
                     for i in range(13):
                         X[i, l] = wp.where(live, y[i], xl[i])  # a collided lane holds its state

@@ -9,6 +9,7 @@ from scipy.spatial.transform import Rotation
 
 from warp_mppi import load, model
 from warp_mppi.control import MPPIConfig, MPPIController
+from warp_mppi.sim import Simulator
 from warp_mppi.state import make_goal, make_state
 from warp_mppi.vehicles import builtin_vehicles
 
@@ -60,3 +61,26 @@ def test_hover_tail_holds_the_model_still_in_a_known_current(name):
     drag = want - holding_wrench(v, x, np.zeros(3))
     assert np.linalg.norm(drag[:2]) > 0.5  # N: the current's share is not negligible
     np.testing.assert_allclose(ctl.plan[-1], want, rtol=1e-4, atol=1e-3 * np.linalg.norm(want))
+
+
+def test_known_current_holds_station_without_an_upstream_offset():
+    """A still vehicle in a current, the plant being the controller's own model and the controller told
+    the current: it holds its goal. The current's drag on a still vehicle is even in its velocity to
+    second order (d_quad (v_c - v)^2 for |v| < v_c), so rollouts whose velocities the sampled noise
+    spreads about zero would drift downstream on average, and a plan that centres them would hold the
+    vehicle upstream (about 0.07 m here); the rollouts linearise the current's drag about the
+    noise-free plan, which leaves no such mean."""
+    v = load("bluerov2-heavy", variant="controller")
+    current = np.array([0.03, 0.08, 0.0])
+    goal = make_goal([0.0, 0.0, -50.0], [0.0, 0.0, 1.0, 0.0])  # heading 180 deg
+    sim = Simulator(v, physics_dt=0.1, integrator="rk2", thrusters=False, current=current)
+    sim.reset(goal)
+    ctl = MPPIController(MPPIConfig(samples=512), v, goal)
+    ctl.set_current(current)
+    x, held = goal, []
+    for k in range(250):
+        x = sim.step(ctl.command(x), 0.1)[0]
+        if k >= 150:
+            held.append(x[:3])
+    offset = np.mean(held, axis=0) - goal[:3]
+    assert np.linalg.norm(offset[:2]) < 0.02, offset

@@ -10,7 +10,9 @@ graph on GPUs:
    (:mod:`warp_mppi.control.estimator`);
 1. ``rollout_kernel`` (dim E K, flat index e K + k; on the CPU by default its lanes driver
    ``rollout_lanes``, 16 samples of one environment per thread in SIMD lanes; on the CPU split into
-   slices launched from threads): noise, integration, stage/control/collision/terminal costs;
+   slices launched from threads): noise, integration, stage/control/collision/terminal costs; before
+   it ``plan_rollout_kernel`` integrates the noise-free plan, about whose twist every sampled step
+   linearises the current's drag (``kernels/dynamics.py twist_acceleration_about``);
 2. ``weights_kernel`` (a block per environment): softmin weights, ESS, cost statistics; with
    ``temperature_mode="ess"`` preceded by ``ess_temperature_kernel``, which sets each environment's
    lambda for the command's costs (the ESS target, by bisection);
@@ -783,6 +785,7 @@ class _MPPIBase:
             self._x0 = wp.zeros(E, dtype=dynamics.vec13) if dev.is_cuda else self._host_x0
             self._predict_x0 = _Rows(E, dynamics.vec13, 13, dev)
             self._predicted = wp.zeros((E, T + 1), dtype=dynamics.vec13)
+            self._nominal = wp.zeros((E, T + 1), dtype=dynamics.vec13)  # the plan the rollouts linearise about
             self._goal = _Rows(E, dynamics.vec13, 13, dev)
             self._reference = wp.zeros((E, T), dtype=dynamics.vec13)  # the desired state after each step
             self._track = kref.ReferenceTrack()
@@ -904,6 +907,7 @@ class _MPPIBase:
         args.world, args.altitude = self._world.world, self._altitude.array
         args.slots, args.thrusters, args.health = self._slots, self._space, self._health
         args.action_std, args.action_weight = self._action_std, self._action_weight
+        args.nominal = self._nominal
         self._health_estimator = (ThrusterHealthEstimator(vehicle, E, cfg.dt, cfg.integrator,
                                                           time_constant=cfg.health_time_constant)
                                   if cfg.estimate_thruster_health else None)  # fmt: skip
@@ -1130,6 +1134,14 @@ class _MPPIBase:
                                   self._covariance, self._last_command, self._delivered, self._hold],
                          device=self.device, record_cmd=record)  # fmt: skip
 
+    def _launch_nominal(self, record: bool = False) -> wp.Launch | None:
+        """The noise-free plan from x0 (after the estimate: its disturbance and current): the twist about
+        which each rollout step linearises the current's drag (kernels/dynamics.py twist_acceleration_about)."""
+        return wp.launch(rollout.plan_rollout_kernel, dim=self.n_envs,
+                         inputs=[self._model, self._sampling, self._x0, self._plan, self._current.array,
+                                 self._disturbance.array, self._correction, self._space, self._health, self._slots, 0],
+                         outputs=[self._nominal], device=self.device, record_cmd=record)  # fmt: skip
+
     def _launch_reference(self, record: bool = False) -> wp.Launch | None:
         return wp.launch(kref.reference_kernel, dim=self.n_envs, inputs=[self._track, self._x0],
                          outputs=[self._reference], device=self.device, record_cmd=record)  # fmt: skip
@@ -1180,6 +1192,7 @@ class _MPPIBase:
             wp.copy(self._x0, self._host_x0)
             self._launch_observe()
             self._launch_reference()
+            self._launch_nominal()
             for offset, count in self._slices:
                 self._launch_rollout(offset, count)
             with _LOCK:  # the reduce kernels use tiles: one CPU launch at a time (see _LOCK)
@@ -1192,9 +1205,10 @@ class _MPPIBase:
             rollouts = {(f,): [r.launch for r in launches] for f, launches in enumerate(per_flag)}
             if self._lanes:  # a batch with zero and non-zero currents: both kernels per slice
                 rollouts[(0, 1)] = [_run_all(pair) for pair in zip(*per_flag)]
-            self._recorded = (self._launch_observe(record=True), self._launch_reference(record=True), rollouts,
+            self._recorded = (self._launch_observe(record=True), self._launch_reference(record=True),
+                              self._launch_nominal(record=True), rollouts,
                               self._launch_reduction(record=True))  # fmt: skip
-        observe, reference, rollouts, reduction = self._recorded
+        observe, reference, nominal, rollouts, reduction = self._recorded
         flags = (0,)  # the scalar kernel: one launch per slice whatever the currents
         if self._lanes and self.config.adapt_damping:  # the estimated current lives on the device: both kernels
             flags = (0, 1)
@@ -1204,6 +1218,7 @@ class _MPPIBase:
         slices = rollouts[flags]
         observe.launch()
         reference.launch()
+        nominal.launch()
         if self._pool is None or not concurrent:
             for run in slices:
                 run()
