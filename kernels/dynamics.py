@@ -17,7 +17,10 @@ current ``v_c``, C in Fossen's skew form ``C(M, nu) nu = [omega x a1; v x a1 + o
 ``tau_d = [R^T f_d; m_d]`` a disturbance given as a world-frame force ``f_d`` (N) and a body-frame
 moment ``m_d`` (N m). Without current this is
 ``M nu_dot = tau - C(M, nu) nu - D(nu) nu + g_rest``. The last term accounts for the body-frame current
-turning with the vehicle, so that the added mass sees ``d(nu_r)/dt``.
+turning with the vehicle, so that the added mass sees ``d(nu_r)/dt``. The rollouts (kernels/rollout.py)
+integrate :func:`integrate_about`, the same model with the current's share of the quadratic damping
+linearised about the noise-free plan's twist (:func:`current_drag_about`); the plant, the estimator and
+``warp_mppi.model`` integrate the model as written here.
 
 The quaternion is used normalised inside :func:`state_derivative`; every integrator step renormalises it.
 RK2 is Heun's method (explicit trapezoid): ``x+ = x + dt/2 (f(x) + f(x + dt f(x)))``.
