@@ -105,6 +105,9 @@ def test_presets_and_bad_estimator_settings():
     assert paper.collision_body == "point" and paper.tail == "zeros" and paper.smoothing is None
     assert default.estimate_disturbance and default.tail == "hover" and default.collision_body == "vehicle"
     assert MPPIConfig.preset("paper", samples=8).samples == 8
+    adaptive = MPPIConfig.preset("adaptive", samples=8)
+    assert adaptive.adapt_damping and adaptive.terminal_braking == 0.2 and adaptive.samples == 8
+    assert adaptive.replace(adapt_damping=False, terminal_braking=0.0) == MPPIConfig(samples=8)  # the defaults otherwise
     assert MPPIConfig(horizon=10).smoothing == (11, 5) and MPPIConfig(horizon=1).smoothing is None
     with pytest.raises(ValueError, match="preset"):
         MPPIConfig.preset("fast")

@@ -71,7 +71,7 @@ PAPER_STATE_WEIGHTS = (10.0, 10.0, 10.0, 100.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10
 REFERENCE_LENGTH = 2.6  # m, the RexROV2's hull length, for which PAPER_STATE_WEIGHTS were tuned
 TAILS = ("zeros", "hold", "hover")
 COLLISION_BODIES = ("point", "vehicle")
-PRESETS = ("default", "paper")
+PRESETS = ("default", "paper", "adaptive")
 TEMPERATURE_MODES = ("fixed", "ess")
 MAX_CORRELATION = 0.999  # noise_correlation: 1 would freeze the noise along the horizon
 CPU_ROLLOUTS = ("lanes", "scalar")
@@ -361,6 +361,15 @@ class MPPIConfig:
         return cls(**{**paper, **changes})
 
     @classmethod
+    def adaptive(cls, **changes) -> MPPIConfig:
+        """The defaults with the online model correction (``adapt_damping``: damping, current and the
+        thrusters' lag, see :mod:`warp_mppi.control.estimator`) and a fifth of the stopping distance in
+        the terminal cost (``terminal_braking=0.2``): for a vehicle whose drag is not known well. On a
+        weakly self-righting vehicle add ``tilt_weight`` (BlueROV2 Heavy: 2000). Measured against the
+        default in docs/results.md ("Model mismatch"). ``changes`` override fields."""
+        return cls(**{"adapt_damping": True, "terminal_braking": 0.2, **changes})
+
+    @classmethod
     def from_file(cls, path, **changes) -> MPPIConfig:
         """The configuration of an MPPI configuration file (YAML or JSON; ``warp-mppi tune`` writes
         them): a mapping of :class:`MPPIConfig` field names (all but ``device``) to values, lists for
@@ -372,9 +381,10 @@ class MPPIConfig:
 
     @classmethod
     def preset(cls, name: str, **changes) -> MPPIConfig:
-        """The preset ``name`` ("default": :class:`MPPIConfig` itself, "paper": :meth:`paper`) with ``changes``."""
+        """The preset ``name`` ("default": :class:`MPPIConfig` itself, "paper": :meth:`paper`, "adaptive":
+        :meth:`adaptive`) with ``changes``."""
         checks.choice("preset", name, PRESETS)
-        return cls.paper(**changes) if name == "paper" else cls(**changes)
+        return {"paper": cls.paper, "adaptive": cls.adaptive}.get(name, cls)(**changes)
 
 
 CONFIG_FILE = "MPPI configuration file"

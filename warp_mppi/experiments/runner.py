@@ -331,7 +331,7 @@ def run_case(
     """Build and run one scenario x controller x buoyancy case (``vehicle`` and ``buoyancy`` None: the
     scenario's); returns the Result.
 
-    MPPI uses :meth:`MPPIConfig.preset` ``preset`` ("default" or "paper"), then the fields of the MPPI
+    MPPI uses :meth:`MPPIConfig.preset` ``preset`` ("default", "paper" or "adaptive"), then the fields of the MPPI
     configuration file ``config_file`` (:meth:`MPPIConfig.from_file`; its state weights win over the
     scenario's task weights, its samples and horizon over ``samples`` and ``horizon``), then
     ``config_changes``; ``seed`` and ``device`` are always the arguments'.

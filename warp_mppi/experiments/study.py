@@ -190,7 +190,9 @@ def add_common_arguments(p: argparse.ArgumentParser, *, record: bool = True) -> 
                    help="simulated seconds, a whole number of control periods (default: scenario's)")  # fmt: skip
     p.add_argument("--samples", type=samples_int, default=2000, help="MPPI samples K (default 2000)")
     p.add_argument("--horizon", type=horizon_int, default=25, help="MPPI horizon T (default 25)")
-    p.add_argument("--preset", default="default", choices=PRESETS, help="MPPI settings: default or paper")
+    p.add_argument("--preset", default="default", choices=PRESETS,
+                   help="MPPI settings: default, paper or adaptive (the online model correction, for a vehicle whose "
+                        "drag is not known well)")  # fmt: skip
     p.add_argument("--action-space", default="wrench", choices=ACTION_SPACES,
                    help="what MPPI samples: the body wrench (default) or one command per thruster")  # fmt: skip
     p.add_argument("--vehicle", default=None, help="built-in vehicle name or vehicle YAML file (default: scenario's)")
