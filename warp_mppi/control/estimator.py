@@ -186,4 +186,3 @@ def observer(*, enabled: bool, time_constant: float, bound: np.ndarray, action_s
     o.lag_decay = float(np.exp(-dt / tc)) if tc > 0.0 else 0.0
     o.lag_mean = tc / dt * (1.0 - o.lag_decay) if tc > 0.0 else 0.0
     return o
-
