@@ -1146,7 +1146,9 @@ class _MPPIBase:
 
     def _launch_nominal(self, record: bool = False) -> wp.Launch | None:
         """The noise-free plan from x0 (after the estimate: its disturbance and current): the twist about
-        which each rollout step linearises the current's drag (kernels/dynamics.py twist_acceleration_about)."""
+        which each rollout step linearises the current's drag (kernels/dynamics.py twist_acceleration_about).
+        On the CPU it is skipped while the model has no current (known or, with ``adapt_damping``,
+        estimated); in the CUDA graph it always runs, as a current may be set after the capture."""
         return wp.launch(rollout.plan_rollout_kernel, dim=self.n_envs,
                          inputs=[self._model, self._sampling, self._x0, self._plan, self._current.array,
                                  self._disturbance.array, self._correction, self._space, self._health, self._slots, 0],
@@ -1228,7 +1230,8 @@ class _MPPIBase:
         slices = rollouts[flags]
         observe.launch()
         reference.launch()
-        nominal.launch()
+        if self.config.adapt_damping or self._current.view.any():  # the rollouts read it only with a current
+            nominal.launch()
         if self._pool is None or not concurrent:
             for run in slices:
                 run()
