@@ -185,14 +185,16 @@ class ThrusterHealthEstimator:
             self._r[e] = np.maximum((1.0 - rate) * self._r[e] + rate * np.minimum(err**2, 9.0 * self._r[e]), self._floor)
             ph = P @ phi.T
             s = phi @ ph + np.diag(self._r[e] + model_noise[r])
-            gain = np.linalg.solve(s, ph.T).T
+            # S^-1 of the gain's and the jump test's right-hand sides, in one solve
+            k = ph.shape[0]
+            s_inv = np.linalg.solve(s, np.concatenate([ph.T, err[:, None], g], axis=1))
+            gain = s_inv[:, :k].T
             theta = theta + gain @ err
             P = P - gain @ ph.T
             P = 0.5 * (P + P.T)
             # the jump test along each thruster's own column
-            s_inv = np.linalg.solve(s, np.concatenate([err[:, None], g], axis=1))
-            self._N[e] = self._lambda * self._N[e] + g.T @ s_inv[:, 0]
-            self._D[e] = self._lambda * self._D[e] + np.einsum("ji,ji->i", g, s_inv[:, 1:])
+            self._N[e] = self._lambda * self._N[e] + g.T @ s_inv[:, k]
+            self._D[e] = self._lambda * self._D[e] + np.einsum("ji,ji->i", g, s_inv[:, k + 1 :])
             d = np.where(self._D[e] > 0.0, self._D[e], 1.0)
             jump, chi = self._N[e] / d, self._N[e] ** 2 / d
             h = np.clip(theta[:n], 0.0, 1.0)
