@@ -519,7 +519,7 @@ def _tracked_path(scenario):
         return None
     path = ref.as_path()
     if getattr(scenario, "altitude", None) is not None:
-        path = dataclasses.replace(path, points=path.points * [1.0, 1.0, 0.0])
+        path = path.flattened()
     return path, path.window(float(scenario.plant_vehicle().hull.size[0]))
 
 

@@ -192,6 +192,11 @@ class Path:
         """Itself: what its cross-track error is measured against (as :meth:`Trajectory.as_path`)."""
         return self
 
+    def flattened(self) -> Path:
+        """The path projected onto z = 0 (its points' depth zeroed): what horizontal guidance and the
+        horizontal path metrics of terrain following measure against."""
+        return dataclasses.replace(self, points=self.points * [1.0, 1.0, 0.0])
+
     def track(self, positions, window: float, progress: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """The controller's progress rule on a sequence of ``positions`` (N, 3): the progress (N,) (m)
         after each and the distance (N,) (m) from each to the path at that progress (the

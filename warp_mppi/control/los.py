@@ -37,8 +37,6 @@ under the hull measures; a pose controller behind it has no map of the terrain a
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 
 from .. import checks
@@ -126,7 +124,7 @@ class LineOfSight:
         if not isinstance(path, Path):
             raise TypeError(f"path must be a warp_mppi.reference.Path, got {type(path).__name__}")
         self.reference = path
-        self._flat_path = dataclasses.replace(path, points=path.points * [1.0, 1.0, 0.0])
+        self._flat_path = path.flattened()
         self.reset()
 
     def set_trajectory(self, trajectory: Trajectory) -> None:

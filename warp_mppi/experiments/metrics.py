@@ -3,8 +3,6 @@ the path and trajectory metrics (cross-track and reference errors, completion)."
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 
 from .. import files
@@ -160,7 +158,7 @@ def reference_metrics(scenario, hull_length: float, t: np.ndarray, states: np.nd
     path = ref.as_path()
     positions = states[:, :3]
     if scenario.altitude is not None:  # the depth follows the seabed: the cross-track error is horizontal
-        path = dataclasses.replace(path, points=path.points * [1.0, 1.0, 0.0])
+        path = path.flattened()
         positions = positions * [1.0, 1.0, 0.0]
     progress, cross = path.track(positions, path.window(hull_length))
     counted = progress >= ACQUISITION * path.length
@@ -197,7 +195,7 @@ def altitude_metrics(scenario, hull, states: np.ndarray) -> dict:
     ref = scenario.reference
     if ref is not None and not isinstance(ref, Trajectory):
         path = ref.as_path()
-        path = dataclasses.replace(path, points=path.points * [1.0, 1.0, 0.0])
+        path = path.flattened()
         flat = states[:, :3] * [1.0, 1.0, 0.0]
         counted = path.track(flat, path.window(float(hull.size[0])))[0] >= ACQUISITION * path.length
         if counted.any():
