@@ -296,9 +296,10 @@ def health_rig(seed: int):
     return np.random.default_rng(seed), plant, est
 
 
-def excite(sim, est, steps, rng, *, noise=None, idle=(), scale=30.0):
+def excite(sim, est, steps, rng, *, noise=None, idle=(), scale=30.0, steady=None):
     """Drive the plant with varying thrusts (20-60 % of ``scale`` N, random signs; ``idle`` thrusters at
-    0) and feed the estimator the measurements; returns the estimates after each step."""
+    0, ``steady`` {thruster: N} held) and feed the estimator the measurements; returns the estimates
+    after each step."""
     n = sim.thruster_count
     out, f = [], None
     x = sim.states[0]
@@ -307,6 +308,8 @@ def excite(sim, est, steps, rng, *, noise=None, idle=(), scale=30.0):
         out.append(est.update([0], measured[None], None if f is None else f[None])[0])
         f = rng.choice([-1.0, 1.0], n) * rng.uniform(0.2, 0.6, n) * scale
         f[list(idle)] = 0.0
+        for i, thrust in (steady or {}).items():
+            f[i] = thrust
         x = sim.step_thrusters(f, 0.1)[0]
     return np.array(out)
 
@@ -324,6 +327,20 @@ def test_health_estimate_finds_a_failed_thruster_and_clears_the_healthy_ones(noi
     assert len(below) and below[0] <= 30 and after[-1, 5] < 0.3, after[:, 5].round(2)
     assert np.delete(after, 5, axis=1).min() > 0.8 if noise is None else np.delete(after[-1], 5).min() > 0.6
     assert est.observed[0].all()
+
+
+def test_a_constant_push_along_a_steady_thrusters_direction_is_no_failure():
+    """Thruster 5 held at 18 N while the others vary, with the robustness suite's measurement noise: a
+    constant push of -18 N along its own direction (what its loss looks like while its command holds)
+    leaves every estimate above 0.8 (the jump test alone took it for the loss: 0.35). Its real loss
+    under varying commands is found by the test above."""
+    noise = (0.05,) * 3 + (0.005,) * 4 + (0.02,) * 6
+    rng, plant, est = health_rig(4)
+    thrusters = load("bluerov2-heavy").thrusters
+    excite(plant, est, 30, rng, steady={5: 18.0}, noise=noise)
+    plant.set_external_force(-18.0 * thrusters.allocation_matrix[:, 5])  # world = body at the level start
+    pushed = excite(plant, est, 40, rng, steady={5: 18.0}, noise=noise)
+    assert pushed.min() > 0.8, pushed.min(axis=0).round(2)
 
 
 def test_health_estimate_takes_model_error_for_no_lost_health_and_still_finds_a_failure():

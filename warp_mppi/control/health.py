@@ -37,9 +37,25 @@ last ``time_constant`` (1.5 s, exponentially weighted, lambda = exp(-dt / time_c
     N_i = lambda N_i + g_i^T S^-1 e,   D_i = lambda D_i + g_i^T S^-1 g_i,
     dh_i = N_i / D_i,   chi_i = N_i^2 / D_i  (chi-square with one degree of freedom under "no jump").
 
-When ``chi_i > THRESHOLD`` (36: 6 standard deviations) and the jump is large (``|dh_i| > JUMP`` = 0.3,
-down from a thruster estimated above 0.3 or up from one below 0.7), the filter is told that h_i may
-have changed: ``P_ii += 1``, and N_i, D_i restart. The next periods' data then set h_i.
+A model error can look like that too: the RexROV2 at full thrust against an unknown current (seed 19
+of the robustness suite's current condition) made innovations along thruster 1's direction for 1.5 s,
+chi 37.6. What tells them apart is time: a lost thrust follows the thruster's command, period by
+period, while a model error met at a steady speed is a constant. So the test also asks whether the
+jump explains the innovations better than a constant change of the bias over the same window could
+(a partial likelihood ratio: the jump given an unknown constant 6-vector),
+
+    C = lambda C + S^-1,   c_e = lambda c_e + S^-1 e,   c_i = lambda c_i + S^-1 g_i,
+    D'_i = D_i - c_i^T C^-1 c_i,   N'_i = N_i - c_i^T C^-1 c_e,   chi'_i = N'_i^2 / D'_i
+
+(chi-square with one degree of freedom under "no jump, but maybe a constant change": 15.6 for the
+seed-19 innovations; as large as chi_i for a loss under varying commands).
+
+The filter is told that h_i may have changed (``P_ii += 1``; N_i, D_i and c_i restart, and the next
+periods' data set h_i) when the jump is large (``|dh_i| > JUMP`` = 0.3, down from a thruster estimated
+above 0.3 or up from one below 0.7) and either ``chi_i > THRESHOLD`` (36: 6 standard deviations) with
+``chi'_i > THRESHOLD_BEYOND_CONSTANT`` (25: 5 standard deviations beyond a constant), or ``chi_i >
+THRESHOLD_CONSTANT`` (49: 7 standard deviations) whatever a constant explains: a thruster lost while
+its command holds steady looks like a constant push, and is believed on stronger evidence.
 
 A thruster that has not been commanded (above ``excitation`` of its range) since it failed leaves its
 column of Phi zero: its estimate cannot move and keeps its last value; :attr:`observed` says which
@@ -63,6 +79,8 @@ HEALTH_WALK = 0.001  # per sqrt(s), the health's random walk
 BIAS_PRIOR = 0.1  # the bias's std: the velocity change of this fraction of the action limits over a period
 BIAS_WALK = 0.05  # per sqrt(s), the bias's random walk, as a fraction of its std
 THRESHOLD = 36.0  # chi-square of the jump test
+THRESHOLD_BEYOND_CONSTANT = 25.0  # chi-square of the jump given a constant change of the bias
+THRESHOLD_CONSTANT = 49.0  # chi-square of a jump that a constant change could explain as well
 JUMP = 0.3  # the least health jump the test reports
 
 
@@ -111,6 +129,8 @@ class ThrusterHealthEstimator:
             self._theta = np.zeros((E, n + 6))
             self._P = np.zeros((E, n + 6, n + 6))
             self._N, self._D = np.zeros((E, n)), np.zeros((E, n))  # the jump test's sums
+            # ... and those of the constant it is tested against: C, c_e, c_i (one column per thruster)
+            self._C, self._Ce, self._Cg = np.zeros((E, 6, 6)), np.zeros((E, 6)), np.zeros((E, 6, n))
             self._r = np.zeros((E, 6))  # the learnt noise of y per axis
             self._periods = np.zeros(E)
             self._previous = np.zeros((E, 13))
@@ -122,6 +142,7 @@ class ThrusterHealthEstimator:
             self._theta[e] = np.r_[np.ones(n), np.zeros(6)]
             self._P[e] = self._p0
             self._N[e] = self._D[e] = 0.0
+            self._C[e] = self._Ce[e] = self._Cg[e] = 0.0
             self._r[e] = self._floor
             self._periods[e] = 0.0
             self._valid[e] = False
@@ -185,23 +206,35 @@ class ThrusterHealthEstimator:
             self._r[e] = np.maximum((1.0 - rate) * self._r[e] + rate * np.minimum(err**2, 9.0 * self._r[e]), self._floor)
             ph = P @ phi.T
             s = phi @ ph + np.diag(self._r[e] + model_noise[r])
-            # S^-1 of the gain's and the jump test's right-hand sides, in one solve
+            # S^-1 of the gain's and the jump test's right-hand sides (and S^-1 itself), in one solve
             k = ph.shape[0]
-            s_inv = np.linalg.solve(s, np.concatenate([ph.T, err[:, None], g], axis=1))
+            s_inv = np.linalg.solve(s, np.concatenate([ph.T, err[:, None], g, eye], axis=1))
             gain = s_inv[:, :k].T
             theta = theta + gain @ err
             P = P - gain @ ph.T
             P = 0.5 * (P + P.T)
-            # the jump test along each thruster's own column
-            self._N[e] = self._lambda * self._N[e] + g.T @ s_inv[:, k]
-            self._D[e] = self._lambda * self._D[e] + np.einsum("ji,ji->i", g, s_inv[:, k + 1 :])
+            # the jump test along each thruster's own column, alone and beyond a constant
+            lam, s_g, s_e = self._lambda, s_inv[:, k + 1 : k + 1 + n], s_inv[:, k]
+            self._N[e] = lam * self._N[e] + g.T @ s_e
+            self._D[e] = lam * self._D[e] + np.einsum("ji,ji->i", g, s_g)
+            self._C[e] = lam * self._C[e] + s_inv[:, k + 1 + n :]
+            self._Ce[e] = lam * self._Ce[e] + s_e
+            self._Cg[e] = lam * self._Cg[e] + s_g
             d = np.where(self._D[e] > 0.0, self._D[e], 1.0)
             jump, chi = self._N[e] / d, self._N[e] ** 2 / d
+            c_g = self._Cg[e]
+            # C^-1 [c_e, c_1 ... c_n] (C is a sum of S^-1: positive definite)
+            c_sol = np.linalg.solve(0.5 * (self._C[e] + self._C[e].T), np.concatenate([self._Ce[e][:, None], c_g], axis=1))
+            d_beyond = self._D[e] - np.einsum("ji,ji->i", c_g, c_sol[:, 1:])
+            n_beyond = self._N[e] - c_g.T @ c_sol[:, 0]
+            chi_beyond = np.where(d_beyond > 1e-9 * d, n_beyond**2 / np.where(d_beyond > 0.0, d_beyond, 1.0), 0.0)
             h = np.clip(theta[:n], 0.0, 1.0)
-            fire = (chi > THRESHOLD) & (((jump < -JUMP) & (h > JUMP)) | ((jump > JUMP) & (h < 1.0 - JUMP)))
+            fire = (chi > THRESHOLD) & (chi_beyond > THRESHOLD_BEYOND_CONSTANT) | (chi > THRESHOLD_CONSTANT)
+            fire &= ((jump < -JUMP) & (h > JUMP)) | ((jump > JUMP) & (h < 1.0 - JUMP))
             for i in np.flatnonzero(fire):
                 P[i, i] += 1.0
                 self._N[e, i] = self._D[e, i] = 0.0
+                self._Cg[e, :, i] = 0.0
             theta[:n] = h
             self._theta[e], self._P[e] = theta, P
             self._last_seen[e, seen[r]] = self._time[e] + self.dt
