@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from warp_mppi.sim import Simulator
 from warp_mppi.vehicles import VehicleFileError, load
@@ -296,10 +297,10 @@ def health_rig(seed: int):
     return np.random.default_rng(seed), plant, est
 
 
-def excite(sim, est, steps, rng, *, noise=None, idle=(), scale=30.0, steady=None):
+def excite(sim, est, steps, rng, *, noise=None, idle=(), scale=30.0, steady=None, push=None):
     """Drive the plant with varying thrusts (20-60 % of ``scale`` N, random signs; ``idle`` thrusters at
-    0, ``steady`` {thruster: N} held) and feed the estimator the measurements; returns the estimates
-    after each step."""
+    0, ``steady`` {thruster: N} held; ``push`` a body-frame wrench (6,) on the vehicle, held in the
+    body frame) and feed the estimator the measurements; returns the estimates after each step."""
     n = sim.thruster_count
     out, f = [], None
     x = sim.states[0]
@@ -310,6 +311,8 @@ def excite(sim, est, steps, rng, *, noise=None, idle=(), scale=30.0, steady=None
         f[list(idle)] = 0.0
         for i, thrust in (steady or {}).items():
             f[i] = thrust
+        if push is not None:  # the simulator's external force is world-frame, its moment body-frame
+            sim.set_external_force(np.r_[Rotation.from_quat(x[3:7]).apply(push[:3]), push[3:]])
         x = sim.step_thrusters(f, 0.1)[0]
     return np.array(out)
 
@@ -329,17 +332,18 @@ def test_health_estimate_finds_a_failed_thruster_and_clears_the_healthy_ones(noi
     assert est.observed[0].all()
 
 
-def test_a_constant_push_along_a_steady_thrusters_direction_is_no_failure():
+@pytest.mark.parametrize("seed", [4, 5])
+def test_a_constant_push_along_a_steady_thrusters_direction_is_no_failure(seed):
     """Thruster 5 held at 18 N while the others vary, with the robustness suite's measurement noise: a
-    constant push of -18 N along its own direction (what its loss looks like while its command holds)
-    leaves every estimate above 0.8 (the jump test alone took it for the loss: 0.35). Its real loss
-    under varying commands is found by the test above."""
+    constant push of -18 N along its own direction, held in the body frame (what its loss looks like
+    while its command holds), leaves every estimate above 0.8 (the jump test alone took it for the loss:
+    0.2). Its real loss under varying commands is found by the test above."""
     noise = (0.05,) * 3 + (0.005,) * 4 + (0.02,) * 6
-    rng, plant, est = health_rig(4)
+    rng, plant, est = health_rig(seed)
     thrusters = load("bluerov2-heavy").thrusters
     excite(plant, est, 30, rng, steady={5: 18.0}, noise=noise)
-    plant.set_external_force(-18.0 * thrusters.allocation_matrix[:, 5])  # world = body at the level start
-    pushed = excite(plant, est, 40, rng, steady={5: 18.0}, noise=noise)
+    pushed = excite(plant, est, 40, rng, steady={5: 18.0}, noise=noise,
+                    push=-18.0 * thrusters.allocation_matrix[:, 5])  # fmt: skip
     assert pushed.min() > 0.8, pushed.min(axis=0).round(2)
 
 

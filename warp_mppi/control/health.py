@@ -39,8 +39,8 @@ last ``time_constant`` (1.5 s, exponentially weighted, lambda = exp(-dt / time_c
 
 A model error can look like that too: the RexROV2 at full thrust against an unknown current (seed 19
 of the robustness suite's current condition) made innovations along thruster 1's direction for 1.5 s,
-chi 37.6. What tells them apart is time: a lost thrust follows the thruster's command, period by
-period, while a model error met at a steady speed is a constant. So the test also asks whether the
+chi 37.6 (where the test fired). What tells them apart is time: a lost thrust follows the thruster's
+command, period by period, while a model error met at a steady speed is a constant. So the test also asks whether the
 jump explains the innovations better than a constant change of the bias over the same window could
 (a partial likelihood ratio: the jump given an unknown constant 6-vector),
 
@@ -48,13 +48,15 @@ jump explains the innovations better than a constant change of the bias over the
     D'_i = D_i - c_i^T C^-1 c_i,   N'_i = N_i - c_i^T C^-1 c_e,   chi'_i = N'_i^2 / D'_i
 
 (chi-square with one degree of freedom under "no jump, but maybe a constant change": 15.6 for the
-seed-19 innovations; as large as chi_i for a loss under varying commands).
+seed-19 innovations; as large as chi_i for a loss under varying commands). Both chi-squares are
+nominal: over the exponential window, steady data under the null give about 1 / (1 + lambda) = 0.52
+of one, so the thresholds' standard deviations are conservative.
 
 The filter is told that h_i may have changed (``P_ii += 1``; N_i, D_i and c_i restart, and the next
 periods' data set h_i) when the jump is large (``|dh_i| > JUMP`` = 0.3, down from a thruster estimated
 above 0.3 or up from one below 0.7) and either ``chi_i > THRESHOLD`` (36: 6 standard deviations) with
-``chi'_i > THRESHOLD_BEYOND_CONSTANT`` (25: 5 standard deviations beyond a constant), or ``chi_i >
-THRESHOLD_CONSTANT`` (49: 7 standard deviations) whatever a constant explains: a thruster lost while
+``chi'_i > THRESHOLD_BEYOND_CONSTANT`` (25: 5 standard deviations beyond a constant; N'_i of N_i's
+sign), or ``chi_i > THRESHOLD_CONSTANT`` (49: 7 standard deviations) whatever a constant explains: a thruster lost while
 its command holds steady looks like a constant push, and is believed on stronger evidence.
 
 A thruster that has not been commanded (above ``excitation`` of its range) since it failed leaves its
@@ -229,7 +231,8 @@ class ThrusterHealthEstimator:
             n_beyond = self._N[e] - c_g.T @ c_sol[:, 0]
             chi_beyond = np.where(d_beyond > 1e-9 * d, n_beyond**2 / np.where(d_beyond > 0.0, d_beyond, 1.0), 0.0)
             h = np.clip(theta[:n], 0.0, 1.0)
-            fire = (chi > THRESHOLD) & (chi_beyond > THRESHOLD_BEYOND_CONSTANT) | (chi > THRESHOLD_CONSTANT)
+            beyond = (chi_beyond > THRESHOLD_BEYOND_CONSTANT) & (n_beyond * self._N[e] > 0.0)  # the same sign
+            fire = ((chi > THRESHOLD) & beyond) | (chi > THRESHOLD_CONSTANT)
             fire &= ((jump < -JUMP) & (h > JUMP)) | ((jump > JUMP) & (h < 1.0 - JUMP))
             for i in np.flatnonzero(fire):
                 P[i, i] += 1.0
