@@ -210,6 +210,7 @@ def thruster_step(
     w1: wp.spatial_vector,
     w2: wp.spatial_vector,
     slots: int,
+    last: int,
     current: wp.vec3,
     disturbance: wp.spatial_vector,
     method: int,
@@ -220,13 +221,13 @@ def thruster_step(
     the thruster columns (kernels/thrusters.py) to the wrench, the state integrated over
     ``sampling.dt``, and the stage plus control cost q(x_t+1, goal) + sum_j (w_j u_j) . e_j. Returns
     (x_t+1, cost)."""
-    tau = slot_wrench(forward, reverse, u0 + e0, 0)
+    tau = slot_wrench(forward, reverse, u0 + e0, 0, wp.where(slots > 1, 6, last))
     ctrl = wp.dot(wp.cw_mul(w0, u0), e0)
     if slots > 1:
-        tau = tau + slot_wrench(forward, reverse, u1 + e1, 1)
+        tau = tau + slot_wrench(forward, reverse, u1 + e1, 1, wp.where(slots > 2, 6, last))
         ctrl = ctrl + wp.dot(wp.cw_mul(w1, u1), e1)
     if slots > 2:
-        tau = tau + slot_wrench(forward, reverse, u2 + e2, 2)
+        tau = tau + slot_wrench(forward, reverse, u2 + e2, 2, last)
         ctrl = ctrl + wp.dot(wp.cw_mul(w2, u2), e2)
     y = integrate_about(model, x, tau, current, disturbance, sampling.dt, method, has_current, about, 1)
     return y, stage_cost(y, goal, weights) + ctrl
@@ -309,7 +310,7 @@ def rollout_kernel(args: RolloutInputs, sample_offset: int):
                 u2 = args.plan[e, t * slots + 2]
                 w2 = args.action_weight[e, 2]
             x, step_cost = thruster_step(model, w, sp, forward, reverse, x, g, u, u1, u2, ep, e1, e2,
-                                         args.action_weight[e, 0], w1, w2, slots, c, d, sp.method, has_c,
+                                         args.action_weight[e, 0], w1, w2, slots, last, c, d, sp.method, has_c,
                                          about)  # fmt: skip
         p = state_position(x)
         if args.store_positions != 0:
@@ -382,6 +383,6 @@ def plan_rollout_kernel(
             tau = wp.cw_mul(clip_action(plan[e, t]), sp.action_scale)
         else:
             for j in range(slots):
-                tau = tau + slot_wrench(forward, reverse, plan[e, t * slots + j], j)
+                tau = tau + slot_wrench(forward, reverse, plan[e, t * slots + j], j, 6)
         x = integrate(m, x, tau, c, disturbance[e], sp.dt, sp.method, has_c)
         states[e, t + 1] = x

@@ -209,7 +209,7 @@ def make_kernel(
                         X[7, l], X[8, l], X[9, l], X[10, l], X[11, l], X[12, l],
                     )  # fmt: skip
                     y, cost = thruster_step(model, w, sp, forward, reverse, xl, g, u0, u1, u2, ep0, ep1, ep2,
-                                            w0, w1, w2, SLOTS, c, d, method, has_current, about)  # fmt: skip
+                                            w0, w1, w2, SLOTS, LAST, c, d, method, has_current, about)  # fmt: skip
                     live = hit[l] == LIVE
                     for i in range(13):
                         X[i, l] = wp.where(live, y[i], xl[i])  # a collided lane holds its state

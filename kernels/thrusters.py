@@ -39,14 +39,15 @@ def thruster_columns(thr: ThrusterSpace, health: wp.array2d(dtype=float), e: int
 
 
 @wp.func
-def slot_wrench(forward: thruster_matrix, reverse: thruster_matrix, a: wp.spatial_vector, slot: int):
-    """The body wrench of the six thrusters of ``slot`` commanded a (clipped to [-1, 1])."""
+def slot_wrench(forward: thruster_matrix, reverse: thruster_matrix, a: wp.spatial_vector, slot: int, count: int):
+    """The body wrench of the first ``count`` (<= 6) thrusters of ``slot`` commanded a (clipped to [-1, 1])."""
     tau = wp.spatial_vector()
     for j in range(6):
-        v = wp.clamp(a[j], -1.0, 1.0)
-        c = slot * 6 + j
-        for r in range(6):
-            tau[r] = tau[r] + wp.where(v > 0.0, forward[r, c], reverse[r, c]) * v
+        if j < count:
+            v = wp.clamp(a[j], -1.0, 1.0)
+            c = slot * 6 + j
+            for r in range(6):
+                tau[r] = tau[r] + wp.where(v > 0.0, forward[r, c], reverse[r, c]) * v
     return tau
 
 
