@@ -40,9 +40,9 @@ last ``time_constant`` (1.5 s, exponentially weighted, lambda = exp(-dt / time_c
 A model error can look like that too: the RexROV2 at full thrust against an unknown current (seed 19
 of the robustness suite's current condition) made innovations along thruster 1's direction for 1.5 s,
 chi 37.6 (where the test fired). What tells them apart is time: a lost thrust follows the thruster's
-command, period by period, while a model error met at a steady speed is a constant. So the test also asks whether the
-jump explains the innovations better than a constant change of the bias over the same window could
-(a partial likelihood ratio: the jump given an unknown constant 6-vector),
+command, period by period, while a model error met at a steady speed is a constant. So the test also
+asks whether the jump explains the innovations better than a constant change of the bias over the
+same window could (a partial likelihood ratio: the jump given an unknown constant 6-vector),
 
     C = lambda C + S^-1,   c_e = lambda c_e + S^-1 e,   c_i = lambda c_i + S^-1 g_i,
     D'_i = D_i - c_i^T C^-1 c_i,   N'_i = N_i - c_i^T C^-1 c_e,   chi'_i = N'_i^2 / D'_i
@@ -56,8 +56,9 @@ The filter is told that h_i may have changed (``P_ii += 1``; N_i, D_i and c_i re
 periods' data set h_i) when the jump is large (``|dh_i| > JUMP`` = 0.3, down from a thruster estimated
 above 0.3 or up from one below 0.7) and either ``chi_i > THRESHOLD`` (36: 6 standard deviations) with
 ``chi'_i > THRESHOLD_BEYOND_CONSTANT`` (25: 5 standard deviations beyond a constant; N'_i of N_i's
-sign), or ``chi_i > THRESHOLD_CONSTANT`` (49: 7 standard deviations) whatever a constant explains: a thruster lost while
-its command holds steady looks like a constant push, and is believed on stronger evidence.
+sign), or ``chi_i > THRESHOLD_CONSTANT`` (49: 7 standard deviations) whatever a constant explains: a
+thruster lost while its command holds steady looks like a constant push, and is believed on stronger
+evidence.
 
 A thruster that has not been commanded (above ``excitation`` of its range) since it failed leaves its
 column of Phi zero: its estimate cannot move and keeps its last value; :attr:`observed` says which
@@ -226,10 +227,11 @@ class ThrusterHealthEstimator:
             jump, chi = self._N[e] / d, self._N[e] ** 2 / d
             c_g = self._Cg[e]
             # C^-1 [c_e, c_1 ... c_n] (C is a sum of S^-1: positive definite)
-            c_sol = np.linalg.solve(0.5 * (self._C[e] + self._C[e].T), np.concatenate([self._Ce[e][:, None], c_g], axis=1))
+            rhs = np.concatenate([self._Ce[e][:, None], c_g], axis=1)
+            c_sol = np.linalg.solve(0.5 * (self._C[e] + self._C[e].T), rhs)
             d_beyond = self._D[e] - np.einsum("ji,ji->i", c_g, c_sol[:, 1:])
             n_beyond = self._N[e] - c_g.T @ c_sol[:, 0]
-            chi_beyond = np.where(d_beyond > 1e-9 * d, n_beyond**2 / np.where(d_beyond > 0.0, d_beyond, 1.0), 0.0)
+            chi_beyond = np.where(d_beyond > 1e-9 * d, n_beyond**2 / np.maximum(d_beyond, 1e-300), 0.0)
             h = np.clip(theta[:n], 0.0, 1.0)
             beyond = (chi_beyond > THRESHOLD_BEYOND_CONSTANT) & (n_beyond * self._N[e] > 0.0)  # the same sign
             fire = ((chi > THRESHOLD) & beyond) | (chi > THRESHOLD_CONSTANT)
