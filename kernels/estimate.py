@@ -44,6 +44,8 @@ class Observer:
     current_gain: float  # with adapt: p = alpha / (1 - alpha), the current filter's gain k = p r / (1 + p r^2)
     lag_decay: float  # with adapt: exp(-dt / t_lag), the thrusters' first-order lag over a period (0: no lag)
     lag_mean: float  # with adapt: the lag's mean distance to its command over a period, as a fraction of it at the start
+    fault_count: int  # with adapt: the thrusters whose health gates the adaptation (wrench space; 0: none)
+    fault_health: float  # ... which stops while one of them is below this health
 
 
 @wp.func
@@ -73,6 +75,24 @@ def capped(P: wp.mat22, j: int, cap: float):
             P[i, j] = P[i, j] * r
             P[j, i] = P[j, i] * r
     return P
+
+
+@wp.func
+def dropped_correction(model: VehicleModel, q: wp.quat, d: wp.spatial_vector, corr: ModelCorrection,
+                       bound: wp.spatial_vector):  # fmt: skip
+    """The disturbance ``d`` with the estimated current's push on a still vehicle at attitude q added
+    to its (world-frame) force: F_i = g_i(b_i) = dl_i b_i + dq_i |b_i| b_i on the horizontal body axes
+    (the corrected model's diagonals, b = R(q)^T c), each component clipped to its bound."""
+    m = corrected_model(model, corr)
+    b = wp.quat_rotate_inv(q, corr.current)
+    push = wp.vec3()
+    for i in range(2):
+        push[i] = m.damping_linear[i] * b[i] + m.damping_quadratic[i] * wp.abs(b[i]) * b[i]
+    f = wp.quat_rotate(q, push)
+    out = d
+    for i in range(3):
+        out[i] = wp.clamp(d[i] + f[i], -bound[i], bound[i])
+    return out
 
 
 @wp.kernel
@@ -108,11 +128,16 @@ def observe_kernel(
     covariance: wp.array2d(dtype=wp.mat22),
     last_command: wp.array(dtype=wp.spatial_vector),
     delivered: wp.array(dtype=wp.spatial_vector),
+    health: wp.array2d(dtype=float),
     hold: wp.array(dtype=wp.spatial_vector),
 ):
     """Environment e: update ``disturbance[e]`` (and, with ``obs.adapt``, ``correction[e]`` and
     ``covariance[e, :]``) from the measured ``x0[e]`` and its last command (``out[e, 0:6]``), then write
     the normalised wrench that holds the model still at x0[e]'s attitude into ``hold[e]``.
+
+    With ``obs.adapt`` and one of the first ``obs.fault_count`` thrusters of ``health[e]`` below
+    ``obs.fault_health`` (a lost thruster, in the wrench space), environment e learns the constant
+    only: the current's push on a still vehicle moves into the constant and the corrections are zeroed.
 
     The update is skipped on the first command after a reset (``valid[e]`` 0) and when the
     measurement equals the previous one exactly (a held measurement carries no information). Launch
@@ -126,6 +151,15 @@ def observe_kernel(
     # the wrench the thrusters' lag delivers: its mean over the period and its value at the end
     tau = u + obs.lag_mean * (delivered[env] - u)
     tau_end = u + obs.lag_decay * (delivered[env] - u)
+    adapt = obs.adapt
+    if adapt != 0:
+        for j in range(obs.fault_count):
+            if health[env, j] < obs.fault_health:
+                adapt = 0
+        if adapt == 0:
+            d = dropped_correction(model, state_quat(x), d, correction[env], obs.bound)
+            correction[env] = ModelCorrection()
+            disturbance[env] = d
     if obs.gain > 0.0 and valid[env] != 0:
         held = int(1)
         p = previous[env]
@@ -145,13 +179,13 @@ def observe_kernel(
             # the vehicle's own motion (over the ground) decides which part learns: without adaptation the
             # relative twist, as before the current estimate existed
             motion = nu
-            if obs.adapt != 0:
+            if adapt != 0:
                 motion = 0.5 * (state_twist(p) + state_twist(x))
             q = state_quat(x)
             b = wp.quat_rotate_inv(q, corr.current)  # the estimated current's body components (m/s)
             step = wp.spatial_vector()  # the innovation the constant wrench takes (alpha times it), body frame
             for i in range(6):
-                if obs.adapt != 0 and wp.abs(motion[i]) >= obs.gate[i]:
+                if adapt != 0 and wp.abs(motion[i]) >= obs.gate[i]:
                     # moving: the damping alone, RLS with forgetting on y = e_i, phi = [-s, -|s| s],
                     # s = nu_i / v_c, theta = [dl_i v_c, dq_i v_c^2]
                     s = nu[i] / obs.speed[i]
@@ -169,8 +203,8 @@ def observe_kernel(
                     corr.linear[i] = wp.clamp(corr.linear[i] + theta[0] / v, obs.linear_low[i], obs.linear_high[i])
                     corr.quadratic[i] = wp.clamp(corr.quadratic[i] + theta[1] / (v * v), obs.quadratic_low[i],
                                                  obs.quadratic_high[i])  # fmt: skip
-                elif obs.adapt == 0 or wp.abs(du[i]) <= obs.steady * obs.action_scale[i]:
-                    if obs.adapt != 0 and i < 2:
+                elif adapt == 0 or wp.abs(du[i]) <= obs.steady * obs.action_scale[i]:
+                    if adapt != 0 and i < 2:
                         # still over the ground, horizontal axis: the current b (body components), filtered
                         # in its force on a still vehicle F = g(b) = dl b + dq |b| b; r = g'(nu_r) / g'(b) is
                         # the slope of the model's drag in F (1 for a still vehicle: nu_r = -b)
@@ -187,7 +221,7 @@ def observe_kernel(
                         # slow (or no adaptation): the constant alone, the first-order filter of the
                         # innovation, with adaptation only while the command holds steady
                         step[i] = e[i]
-            if obs.adapt != 0:
+            if adapt != 0:
                 cw = wp.quat_rotate(q, b)
                 corr.current = wp.vec3(cw[0], cw[1], 0.0)  # a current in the water column is horizontal
             correction[env] = corr

@@ -69,11 +69,10 @@ def main(argv=None) -> int:
     p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS,
                    help="controllers to run (default: all)")
     p.add_argument("--thruster-health", default="unknown", choices=("unknown", "told", "estimated"),
-                   help="with --action-space thrusters: what MPPI knows of the thrusters' health (default unknown)")
+                   help="what MPPI knows of the thrusters' health (default unknown); in the wrench space it plans "
+                        "without it, and with adapt_damping a lost thruster stops the model adaptation")
     p.add_argument("--layout", default="obstacles", help="the task: a built-in name or a scenario file (default obstacles)")
     args = p.parse_args(argv)
-    if args.thruster_health != "unknown" and args.action_space != "thrusters":
-        p.error("--thruster-health told|estimated needs --action-space thrusters")
     health = {"told": {"tell_thruster_health": True},
               "estimated": {"config_changes": {"estimate_thruster_health": True}}}.get(args.thruster_health, {})
     thrusters = vehicles.load(args.vehicle or "rexrov2").thrusters.count

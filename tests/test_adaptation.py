@@ -127,6 +127,53 @@ def test_still_vehicle_learns_an_unknown_current():
     assert np.linalg.norm(force[True]) < 0.05 * np.linalg.norm(force[False])
 
 
+def test_a_lost_thruster_stops_the_adaptation_in_the_wrench_space():
+    """The wrench space's rollouts know nothing of the thrusters, so a lost one's missing thrust would
+    be learnt as a current or as drag: with a thruster known lost (health below 0.5) the estimated
+    current's push on the still vehicle moves into the constant, the corrections are zeroed and stay
+    so while it is lost, and learning resumes once it is healthy."""
+    vehicle = load("rexrov2", variant="controller")
+    hold = make_state([0.0, 0.0, -50.0])
+    ctl = MPPIController(MPPIConfig(samples=256, adapt_damping=True), vehicle, hold)
+    sim = model_plant(vehicle, current=np.array([0.2, -0.25, 0.0]))
+    x = sim.states[0]
+    for _ in range(200):
+        x = sim.step(ctl.command(x), DT)[0]
+    ctl.command(x)  # the estimate of this measurement
+    c, d, corr = ctl.current_estimate, ctl.disturbance, ctl.model_correction
+    assert np.linalg.norm(c) > 0.25
+    # the push of the current on a still vehicle, by the corrected model's diagonal drag, world frame
+    qx, qy, qz, qw = x[3:7] / np.linalg.norm(x[3:7])
+    rot = np.array([[1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qz * qw), 2 * (qx * qz + qy * qw)],
+                    [2 * (qx * qy + qz * qw), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qx * qw)],
+                    [2 * (qx * qz - qy * qw), 2 * (qy * qz + qx * qw), 1 - 2 * (qx * qx + qy * qy)]])  # fmt: skip
+    b = rot.T @ c
+    dl, dq = np.diag(vehicle.damping_linear) + corr[0], np.diag(vehicle.damping_quadratic) + corr[1]
+    push = np.array([dl[0] * b[0] + dq[0] * abs(b[0]) * b[0], dl[1] * b[1] + dq[1] * abs(b[1]) * b[1], 0.0])
+    ctl.set_thruster_health([1.0, 1.0, 0.3, 1.0, 1.0, 1.0])
+    ctl.command(x)  # the same measurement: no innovation, only the hand-over
+    np.testing.assert_array_equal(ctl.current_estimate, np.zeros(3))
+    np.testing.assert_array_equal(ctl.model_correction, np.zeros((2, 6)))
+    np.testing.assert_allclose(ctl.disturbance[:3], d[:3] + rot @ push, rtol=1e-4, atol=1e-2)
+    np.testing.assert_array_equal(ctl.disturbance[3:], d[3:])
+    for _ in range(50):  # still holding, on the constant alone
+        x = sim.step(ctl.command(x), DT)[0]
+        assert not ctl.current_estimate.any() and not ctl.model_correction.any()
+    assert np.linalg.norm(x[:3] - hold[:3]) < 0.05
+    ctl.set_thruster_health(np.ones(6))
+    for _ in range(50):
+        x = sim.step(ctl.command(x), DT)[0]
+    assert np.linalg.norm(ctl.current_estimate) > 0.0  # learning again
+    # the thruster space's rollouts model the health: there a lost thruster leaves the adaptation on
+    ts = MPPIController(MPPIConfig(samples=128, adapt_damping=True, action_space="thrusters"), vehicle, hold)
+    ts.set_thruster_health([1.0, 1.0, 0.0, 1.0, 1.0, 1.0])
+    sim = model_plant(vehicle, current=np.array([0.2, -0.25, 0.0]))
+    x = sim.states[0]
+    for _ in range(60):
+        x = sim.step(ts.command(x), DT)[0]
+    assert np.linalg.norm(ts.current_estimate) > 0.05
+
+
 def test_correction_stays_in_its_bounds_and_resets():
     """A plant with a tenth of the model's damping: the correction stops where the model keeps 10 % of
     its damping (never propulsive); reset() clears it; adapt_damping=False keeps it at zero."""

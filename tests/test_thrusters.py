@@ -1,5 +1,7 @@
 """Thrusters: the BlueROV2 Heavy's thrust model against von Benzon et al. 2022 and its named limit sets."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -260,7 +262,6 @@ def test_thruster_space_config_errors_name_the_parameter():
 
 
 def test_step_thrusters_applies_each_thrust_clipped_with_health():
-    import dataclasses
 
     import reference as ref
 
@@ -404,8 +405,6 @@ def test_mppi_estimates_health_in_closed_loop_and_config_checks():
     from warp_mppi.control import MPPIConfig
     from warp_mppi.experiments import get_scenario, make_controller, run
 
-    with pytest.raises(ValueError, match="estimate_thruster_health=True needs action_space='thrusters'"):
-        MPPIConfig(estimate_thruster_health=True)
     with pytest.raises(ValueError, match="health_time_constant"):
         MPPIConfig(action_space="thrusters", estimate_thruster_health=True, health_time_constant=0.05)
     sc = get_scenario("forward", vehicle="bluerov2-heavy", duration=6.0, thruster_faults=((1.0, 3, 0.0),))
@@ -418,6 +417,27 @@ def test_mppi_estimates_health_in_closed_loop_and_config_checks():
     assert ctl.thruster_health_observed is not None
     ctl.reset()
     assert np.array_equal(ctl.thruster_health, np.ones(8))
+
+
+def test_wrench_space_estimates_health_from_its_allocation_and_stops_adapting():
+    """In the wrench space the health is estimated from the thrusts the clipped pseudo-inverse
+    allocation gives the command (the plant's own); the rollouts plan the wrench without it, and with
+    adapt_damping a detected loss stops the current and damping correction."""
+    from warp_mppi.control import MPPIConfig, MPPIController
+    from warp_mppi.experiments import get_scenario, make_controller, run
+
+    sc = get_scenario("forward", duration=6.0, thruster_faults=((1.0, 2, 0.0),))  # the RexROV2
+    cfg = MPPIConfig(state_weights=sc.state_weights, samples=256, horizon=15, estimate_thruster_health=True,
+                     adapt_damping=True)  # fmt: skip
+    ctl = make_controller("mppi", sc, config=cfg)
+    r = run(sc, ctl)
+    assert ctl.action_space == "wrench" and ctl.thruster_command is None
+    assert ctl.thruster_health[2] < 0.5 and 1.0 < r.metrics["health_detection_time"] < 3.0
+    assert r.metrics["min_healthy_thruster_health"] > 0.3
+    assert not ctl.current_estimate.any() and not ctl.model_correction.any()
+    none = dataclasses.replace(load("bluerov2-heavy"), thrusters=None)
+    with pytest.raises(ValueError, match="estimate_thruster_health=True needs a vehicle with thrusters"):
+        MPPIController(MPPIConfig(estimate_thruster_health=True), none, sc.start)
 
 
 def test_thruster_space_run_sends_its_thrusts_and_records_them(tmp_path):

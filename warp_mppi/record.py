@@ -410,8 +410,10 @@ class Recorder:
         self._scalars("plots/wrench", k, sim_time, command)
         self._scalars("plots/thrust", k, sim_time, thrusts)
         planned = getattr(controller, "thruster_command", None)
-        if planned is not None:  # a thruster-space controller: what it sent, and the health it assumed
+        if planned is not None:  # a thruster-space controller: what it sent
             self._scalars("plots/thruster_command", k, sim_time, planned)
+        if planned is not None or getattr(controller, "thruster_health_observed", None) is not None:
+            # the health it assumed (thruster space), or estimated (either space)
             self._scalars("plots/thruster_health", k, sim_time, controller.thruster_health)
         self._scalars("plots/compute_ms", k, sim_time, [compute_ms])
         floor = getattr(self.scenario, "seafloor", None)

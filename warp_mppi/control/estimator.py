@@ -104,6 +104,22 @@ tether's pull) is taken for one too: right at hold, wrong by the drag's change w
 which the damping correction then takes in part. :attr:`~warp_mppi.control.MPPIController.current_estimate`
 reads it.
 
+**A lost thruster** (the wrench space, with the damping correction). The wrench space's rollouts
+plan a body wrench within box limits and know nothing of the thrusters, so the thrust a failed one no
+longer gives is, to the estimator, a force that follows the command. Holding still, it is taken for a
+current, and a vehicle with as many thrusters as axes (the RexROV2's six) never gets it: the wrench
+along the dead thruster's allocation column is allocated wholly to it (``B^+ b_i = e_i``), so the
+estimate grows to its bound (a 1.5 m/s current in still water, in the robustness suite) and reshapes
+every rollout's drag; in a transit the damping learns it. So while any thruster's health (told with
+``set_thruster_health`` or estimated, ``MPPIConfig.estimate_thruster_health``,
+:mod:`warp_mppi.control.health`) is below ``FAULT_HEALTH`` = 0.5, the environment learns the constant
+alone: at the first such command the current's push on a still vehicle, ``R(q_k) [g_x(b_x), g_y(b_y),
+0]``, moves into the constant's force (the rollouts' model at hold is the same before and after) and
+the corrections are zeroed; they stay zero while the thruster is lost and learn again once it is
+healthy. The constant, which the action limits bound, is what the default preset has always done with
+a failed thruster. The thruster space's rollouts model each thruster's health, so there a lost
+thruster leaves the adaptation on.
+
 The same kernel writes the holding wrench ``-(g_rest(q_k) + [R^T f; m])``: what keeps the model still
 at the measured attitude against its restoring force and the estimated disturbance (with a current,
 known or estimated, or with the damping correction: the corrected model's whole load on a still
@@ -127,6 +143,7 @@ LOWEST_DAMPING = 0.1  # a corrected damping diagonal stays >= this fraction of t
 HIGHEST_DRAG = 3.0  # ... and adds at most this many action limits of drag at the top speed
 STEADY_COMMAND = 0.2  # the constant of an axis is updated while its command changed by at most this x the limit
 DAMPING_PRIOR = (1.0, 8.0)  # P_0 of the linear and quadratic damping parameters, in units of p_c = alpha / (1 - alpha)
+FAULT_HEALTH = 0.5  # wrench space: the adaptation stops while a thruster's health (known or estimated) is below this
 
 
 def top_speeds(vehicle: Vehicle, action_limits: np.ndarray) -> np.ndarray:
@@ -157,10 +174,12 @@ def correction_bounds(vehicle: Vehicle, action_limits: np.ndarray) -> tuple[np.n
 
 
 def observer(*, enabled: bool, time_constant: float, bound: np.ndarray, action_scale: np.ndarray, dt: float,
-             method: int, vehicle: Vehicle, adapt: bool, adaptation_time_constant: float) -> estimate.Observer:  # fmt: skip
+             method: int, vehicle: Vehicle, adapt: bool, adaptation_time_constant: float,
+             fault_count: int = 0) -> estimate.Observer:  # fmt: skip
     """The kernel constants: alpha = min(1, dt / time_constant), or 0 when not ``enabled``; with
     ``adapt`` (and ``enabled``) the damping correction's: lambda = 1 - dt / adaptation_time_constant,
-    v_c, the gates, the bounds and P_0."""
+    v_c, the gates, the bounds and P_0; ``fault_count``: how many thrusters' health gates the
+    adaptation (the wrench space's n; 0: none)."""
     o = estimate.Observer()
     alpha = min(1.0, dt / time_constant) if enabled else 0.0
     o.gain = alpha
@@ -185,4 +204,6 @@ def observer(*, enabled: bool, time_constant: float, bound: np.ndarray, action_s
     tc = float(np.max(thr.time_constant)) if o.adapt and thr is not None and thr.count else 0.0
     o.lag_decay = float(np.exp(-dt / tc)) if tc > 0.0 else 0.0
     o.lag_mean = tc / dt * (1.0 - o.lag_decay) if tc > 0.0 else 0.0
+    o.fault_count = int(fault_count) if o.adapt else 0
+    o.fault_health = FAULT_HEALTH
     return o

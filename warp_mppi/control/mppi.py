@@ -202,10 +202,13 @@ class MPPIConfig:
             forward and reverse limits and its health, :meth:`MPPIController.set_thruster_health`,
             inside the rollout; kernels/thrusters.py). ``command()`` returns the body wrench either way;
             in the thruster space also :attr:`MPPIController.thruster_command`, the thrusts planned.
-        estimate_thruster_health: thruster space only: estimate each thruster's health online from
-            the measured motion against the thrusts commanded (:mod:`warp_mppi.control.health`) and
-            plan with the estimate (:attr:`MPPIController.thruster_health`); it replaces what
-            :meth:`MPPIController.set_thruster_health` set at every command.
+        estimate_thruster_health: estimate each thruster's health online from the measured motion
+            against the thrusts commanded (:mod:`warp_mppi.control.health`; in the wrench space the
+            thrusts of the command's clipped pseudo-inverse allocation) into
+            :attr:`MPPIController.thruster_health`, which it replaces at every command. The thruster
+            space plans with it; the wrench space plans the wrench without it, but with
+            ``adapt_damping`` a thruster below health 0.5 there stops the damping and current
+            correction (:mod:`warp_mppi.control.estimator`, "A lost thruster").
         health_time_constant: the window (s, >= dt) of that estimate's jump test.
         underactuated_attitude_scale: thruster space: the factor (in [0, 1]) on the attitude weights
             (stage and terminal) while the thruster health the rollouts assume leaves the vehicle
@@ -270,9 +273,6 @@ class MPPIConfig:
         set_("temperature", checks.number("temperature", self.temperature, low=MIN_TEMPERATURE, high=MAX_TEMPERATURE))
         checks.choice("action_space", self.action_space, ACTION_SPACES)
         set_("estimate_thruster_health", checks.flag("estimate_thruster_health", self.estimate_thruster_health))
-        if self.estimate_thruster_health and self.action_space != "thrusters":
-            raise ValueError("estimate_thruster_health=True needs action_space='thrusters' (it compares the motion "
-                             "with the thrusts the controller commanded)")  # fmt: skip
         tau_h = checks.positive("health_time_constant (s)", self.health_time_constant)
         if tau_h < self.dt:
             raise ValueError(f"health_time_constant must be >= dt = {self.dt:g} s, got {tau_h:g}")
@@ -704,6 +704,8 @@ class _MPPIBase:
         self.thruster_count = n_thr = thr.count if thr is not None else 0
         if cfg.action_space == "thrusters" and n_thr == 0:
             raise ValueError(f"action_space='thrusters' needs a vehicle with thrusters; {vehicle.name} has none")
+        if cfg.estimate_thruster_health and n_thr == 0:
+            raise ValueError(f"estimate_thruster_health=True needs a vehicle with thrusters; {vehicle.name} has none")
         # thruster space: S six-vectors per plan step (kernels/thrusters.py); 0 in the wrench space
         self._slots = -(-n_thr // 6) if cfg.action_space == "thrusters" else 0
         self._per_step = S = max(self._slots, 1)
@@ -778,7 +780,8 @@ class _MPPIBase:
         bound = limits if cfg.disturbance_bound is None else np.array(cfg.disturbance_bound)
         self._observer = observer(enabled=cfg.estimate_disturbance, time_constant=cfg.disturbance_time_constant,
                                   bound=bound, action_scale=limits, dt=cfg.dt, method=method, vehicle=vehicle,
-                                  adapt=cfg.adapt_damping, adaptation_time_constant=cfg.adaptation_time_constant)  # fmt: skip
+                                  adapt=cfg.adapt_damping, adaptation_time_constant=cfg.adaptation_time_constant,
+                                  fault_count=0 if self._slots else n_thr)  # fmt: skip
         # one filter per distinct smoothing setting; environment e uses filters[filter_index[e]]
         settings = list(dict.fromkeys(self._smoothing))
         filters = np.stack([savgol_matrix(T + 1, *s) if s else np.eye(T + 1) for s in settings])
@@ -986,8 +989,12 @@ class _MPPIBase:
             return
         f = None
         if self._has_out:
-            f = self._last_out[rows, reduce.OUT_THRUST : reduce.OUT_THRUST + self.thruster_count].astype(np.float64)
-            f = np.clip(np.where(np.isfinite(f), f, 0.0), self.vehicle.thrusters.min_thrust, self.vehicle.thrusters.max_thrust)
+            thr = self.vehicle.thrusters
+            if self._slots:
+                f = self._last_out[rows, reduce.OUT_THRUST : reduce.OUT_THRUST + self.thruster_count].astype(np.float64)
+                f = np.clip(np.where(np.isfinite(f), f, 0.0), thr.min_thrust, thr.max_thrust)
+            else:  # the wrench space: the thrusts of the command's clipped pseudo-inverse allocation
+                f = thr.allocate(self._last_out[rows, reduce.OUT_COMMAND : reduce.OUT_COMMAND + 6].astype(np.float64))
         self._write_health(rows, est.update(rows, states, f))
 
     def _thrust_plan(self) -> np.ndarray:
@@ -1141,7 +1148,7 @@ class _MPPIBase:
         return wp.launch(estimate.observe_kernel, dim=self.n_envs,
                          inputs=[self._model, self._observer, self._x0, self._current.array, self._out],
                          outputs=[self._previous, self._previous_valid, self._disturbance.array, self._correction,
-                                  self._covariance, self._last_command, self._delivered, self._hold],
+                                  self._covariance, self._last_command, self._delivered, self._health, self._hold],
                          device=self.device, record_cmd=record)  # fmt: skip
 
     def _launch_nominal(self, record: bool = False) -> wp.Launch | None:

@@ -2,8 +2,8 @@
 
 Inputs: odometry (nav_msgs/Odometry), goal (geometry_msgs/PoseStamped), a path to follow (nav_msgs/Path
 on ``path_topic`` at ``path_speed``, heading along it), obstacles (visualization_msgs/MarkerArray), thruster
-health (std_msgs/Float64MultiArray on ``thruster_health_topic``, one value in [0, 1] per thruster; used with
-``action_space: thrusters``). Outputs at the control rate: the body wrench
+health (std_msgs/Float64MultiArray on ``thruster_health_topic``, one value in [0, 1] per thruster; planned
+with in ``action_space: thrusters``; in the wrench space a lost one stops ``adapt_damping``'s correction). Outputs at the control rate: the body wrench
 (geometry_msgs/WrenchStamped), one std_msgs/Float64 per thruster (the planned thrusts with
 ``action_space: thrusters``, else the wrench allocated by pinv and clipping), the plan (nav_msgs/Path)
 and a status (std_msgs/Float64MultiArray, layout in :data:`~warp_mppi.ros.messages.STATUS_FIELDS`, the
@@ -301,9 +301,10 @@ class ControllerNode(guard.Warnings, prm.ParameterNode):
         self._status_pub.publish(m)
 
     def _health_status(self) -> np.ndarray:
-        """(16,) the thruster health MPPI plans with (thruster space), NaN past the vehicle's thrusters."""
+        """(16,) the thruster health MPPI plans with (thruster space) or estimates (either space), NaN past
+        the vehicle's thrusters."""
         out = np.full(16, np.nan)
-        if self.config.action_space == "thrusters":
+        if self.config.action_space == "thrusters" or self.config.estimate_thruster_health:
             h = self.controller.thruster_health
             out[: len(h)] = h
         return out
@@ -317,8 +318,8 @@ class ControllerNode(guard.Warnings, prm.ParameterNode):
             problem = f"{len(h)} values; the vehicle has {n} thrusters"
         elif not np.all(np.isfinite(h)) or np.any((h < 0.0) | (h > 1.0)):
             problem = f"values must lie in [0, 1], got {h.tolist()}"
-        elif self.config.action_space != "thrusters":
-            problem = "it is used only with action_space thrusters"
+        elif self.config.action_space != "thrusters" and not self.config.adapt_damping:
+            problem = "it is used only with action_space thrusters or adapt_damping"
         if problem is not None:
             self.refused_messages += 1
             self._warn(f"thruster health refused on {self.params.thruster_health_topic}: {problem}", "health")

@@ -27,7 +27,7 @@ STATUS_FIELDS = (
     "goal_distance_m", "callback_errors", "refused_messages",
     *(f"damping_{kind}_{axis}" for kind in ("linear", "quadratic") for axis in ("x", "y", "z", "roll", "pitch", "yaw")),
     "current_x", "current_y",
-    *(f"thruster_health_{i}" for i in range(16)),  # the health MPPI plans with (thruster space), NaN past n
+    *(f"thruster_health_{i}" for i in range(16)),  # the health MPPI plans with (thruster space) or estimates, NaN past n
 )  # fmt: skip
 MODE_IDLE, MODE_ACTIVE, MODE_STALE, MODE_INVALID = 0.0, 1.0, 2.0, 3.0
 

@@ -192,8 +192,8 @@ CONTROLLER = (
     Param("device", "cpu", "str", "Warp device: cpu, cuda or cuda:N", device),
     Param("action_space", "wrench", "str", "what MPPI samples: wrench or thrusters (one command per thruster, "
           "published on the per-thruster topics)", one_of("wrench", "thrusters")),
-    Param("estimate_thruster_health", False, "bool", "with action_space thrusters: estimate each thruster's "
-          "health online (in the status)"),
+    Param("estimate_thruster_health", False, "bool", "estimate each thruster's health online (in the status; "
+          "planned with in the thruster space, stops adapt_damping's correction on a loss in the wrench space)"),
     Param("goal", (), "floats", "initial goal [x, y, z] or [x, y, z, qx, qy, qz, qw] in world_frame; [] = none",
           lengths=(3, 7)),
     Param("obstacles_file", "", "str", "JSON/YAML file of cylinders, spheres and meshes (world frame, ENU); "
@@ -225,7 +225,7 @@ CONTROLLER = (
           "std_msgs/Float64 out on <prefix><i>/input per thruster, N ('' = off)", thruster_prefix),
     Param("thruster_health_topic", "/rexrov/thrusters/health", "str", "std_msgs/Float64MultiArray in: one "
           "health in [0, 1] per thruster, in the vehicle file's order, that MPPI plans with in the thruster "
-          "space ('' = off)", topic_or_off),
+          "space (in the wrench space a lost one stops adapt_damping's correction; '' = off)", topic_or_off),
     Param("plan_topic", "/rexrov/mppi/plan", "str", "nav_msgs/Path out ('' = off)", topic),
     Param("status_topic", "/rexrov/mppi/status", "str", "std_msgs/Float64MultiArray out ('' = off)", topic),
 )  # fmt: skip
