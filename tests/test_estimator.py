@@ -107,7 +107,9 @@ def test_presets_and_bad_estimator_settings():
     assert MPPIConfig.preset("paper", samples=8).samples == 8
     adaptive = MPPIConfig.preset("adaptive", samples=8)
     assert adaptive.adapt_damping and adaptive.terminal_braking == 0.2 and adaptive.samples == 8
-    assert adaptive.replace(adapt_damping=False, terminal_braking=0.0) == MPPIConfig(samples=8)  # the defaults otherwise
+    assert adaptive.estimate_thruster_health
+    assert adaptive.replace(adapt_damping=False, terminal_braking=0.0,
+                            estimate_thruster_health=False) == MPPIConfig(samples=8)  # the defaults otherwise
     assert MPPIConfig(horizon=10).smoothing == (11, 5) and MPPIConfig(horizon=1).smoothing is None
     with pytest.raises(ValueError, match="preset"):
         MPPIConfig.preset("fast")

@@ -363,11 +363,14 @@ class MPPIConfig:
     @classmethod
     def adaptive(cls, **changes) -> MPPIConfig:
         """The defaults with the online model correction (``adapt_damping``: damping, current and the
-        thrusters' lag, see :mod:`warp_mppi.control.estimator`) and a fifth of the stopping distance in
-        the terminal cost (``terminal_braking=0.2``): for a vehicle whose drag is not known well. On a
-        weakly self-righting vehicle add ``tilt_weight`` (BlueROV2 Heavy: 2000). Measured against the
-        default in docs/results.md ("Model mismatch"). ``changes`` override fields."""
-        return cls(**{"adapt_damping": True, "terminal_braking": 0.2, **changes})
+        thrusters' lag, see :mod:`warp_mppi.control.estimator`), a fifth of the stopping distance in
+        the terminal cost (``terminal_braking=0.2``) and the thruster health estimated
+        (``estimate_thruster_health``: in the wrench space a lost thruster stops the correction, which
+        would take its missing thrust for a current or drag; it needs a vehicle with thrusters): for a
+        vehicle whose drag is not known well. On a weakly self-righting vehicle add ``tilt_weight``
+        (BlueROV2 Heavy: 2000). Measured against the default in docs/results.md ("Model mismatch").
+        ``changes`` override fields."""
+        return cls(**{"adapt_damping": True, "terminal_braking": 0.2, "estimate_thruster_health": True, **changes})
 
     @classmethod
     def from_file(cls, path, **changes) -> MPPIConfig:

@@ -100,7 +100,8 @@ class ControllerNode(guard.Warnings, prm.ParameterNode):
         changes = {k: getattr(p, k) for k in ("samples", "horizon", "seed", "collision_margin") if getattr(p, k) is not None}
         changes["device"] = p.device
         changes["action_space"] = p.action_space
-        changes["estimate_thruster_health"] = p.estimate_thruster_health
+        if p.estimate_thruster_health is not None:
+            changes["estimate_thruster_health"] = p.estimate_thruster_health
         if p.rate is not None:
             changes["dt"] = 1.0 / p.rate
         tuned = {}

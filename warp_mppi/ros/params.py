@@ -192,8 +192,9 @@ CONTROLLER = (
     Param("device", "cpu", "str", "Warp device: cpu, cuda or cuda:N", device),
     Param("action_space", "wrench", "str", "what MPPI samples: wrench or thrusters (one command per thruster, "
           "published on the per-thruster topics)", one_of("wrench", "thrusters")),
-    Param("estimate_thruster_health", False, "bool", "estimate each thruster's health online (in the status; "
-          "planned with in the thruster space, stops adapt_damping's correction on a loss in the wrench space)"),
+    Param("estimate_thruster_health", None, "bool", "estimate each thruster's health online (in the status; "
+          "planned with in the thruster space, stops adapt_damping's correction on a loss in the wrench space; "
+          "default: the preset's)"),
     Param("goal", (), "floats", "initial goal [x, y, z] or [x, y, z, qx, qy, qz, qw] in world_frame; [] = none",
           lengths=(3, 7)),
     Param("obstacles_file", "", "str", "JSON/YAML file of cylinders, spheres and meshes (world frame, ENU); "
