@@ -46,6 +46,31 @@ class Observer:
     lag_mean: float  # with adapt: the lag's mean distance to its command over a period, as a fraction of it at the start
     fault_count: int  # with adapt: the thrusters whose health gates the adaptation (wrench space; 0: none)
     fault_health: float  # ... which stops while one of them is below this health
+    quiet: int  # 1: the constant's and the current's gain falls to quiet_gain while the innovation is noise
+    quiet_gain: float  # alpha_q = dt / quiet time constant (<= gain)
+    mean_rate: float  # the innovation's running mean: exponential, this fraction per command
+    quiet_low: float  # the running mean's |mean| / rms below which the gain is quiet_gain ...
+    quiet_high: float  # ... and above which it is gain (linear between)
+    power_rate: float  # its running power (the noise): exponential, at least 1 / count
+
+
+@wp.struct
+class InnovationStats:
+    """Running statistics of an environment's innovation (body frame), for the quiet gain."""
+
+    mean: wp.spatial_vector  # exponential mean of the innovation
+    power: wp.spatial_vector  # exponential mean of its square, each sample clipped at 9 x it
+    count: float  # innovations seen since the reset
+
+
+@wp.func
+def quiet_fraction(obs: Observer, s: InnovationStats, i: int):
+    """w in [0, 1] from z = |mean_i| / sqrt(power_i r / (2 - r)) (r = mean_rate: the running mean's
+    standard deviation were the innovations white with the power seen): 0 below quiet_low, 1 above
+    quiet_high, linear between."""
+    r = obs.mean_rate
+    sd = wp.sqrt(wp.max(s.power[i] * r / (2.0 - r), 1.0e-30))
+    return wp.clamp((wp.abs(s.mean[i]) / sd - obs.quiet_low) / (obs.quiet_high - obs.quiet_low), 0.0, 1.0)
 
 
 @wp.func
@@ -103,11 +128,14 @@ def reset_estimate_kernel(
     covariance: wp.array2d(dtype=wp.mat22),
     last_command: wp.array(dtype=wp.spatial_vector),
     delivered: wp.array(dtype=wp.spatial_vector),
+    stats: wp.array(dtype=InnovationStats),
 ):
-    """Zero the damping and current corrections and the last command, restart the covariance at P_0 of environment ``env`` + thread
-    (launch with dim = 1 for one environment, or env = 0 and dim = E for all)."""
+    """Zero the damping and current corrections, the last command and the innovation's statistics,
+    restart the covariance at P_0 of environment ``env`` + thread (launch with dim = 1 for one
+    environment, or env = 0 and dim = E for all)."""
     e = env + wp.tid()
     correction[e] = ModelCorrection()
+    stats[e] = InnovationStats()
     last_command[e] = wp.spatial_vector()
     delivered[e] = wp.spatial_vector()
     for i in range(6):
@@ -129,11 +157,15 @@ def observe_kernel(
     last_command: wp.array(dtype=wp.spatial_vector),
     delivered: wp.array(dtype=wp.spatial_vector),
     health: wp.array2d(dtype=float),
+    stats: wp.array(dtype=InnovationStats),
     hold: wp.array(dtype=wp.spatial_vector),
 ):
     """Environment e: update ``disturbance[e]`` (and, with ``obs.adapt``, ``correction[e]`` and
     ``covariance[e, :]``) from the measured ``x0[e]`` and its last command (``out[e, 0:6]``), then write
     the normalised wrench that holds the model still at x0[e]'s attitude into ``hold[e]``.
+
+    With ``obs.quiet`` the constant's gain on axis i is ``alpha_q + (alpha - alpha_q) w_i``
+    (:func:`quiet_fraction`, from ``stats[e]``), the current's likewise.
 
     With ``obs.adapt`` and one of the first ``obs.fault_count`` thrusters of ``health[e]`` below
     ``obs.fault_health`` (a lost thruster, in the wrench space), environment e learns the constant
@@ -184,6 +216,27 @@ def observe_kernel(
             q = state_quat(x)
             b = wp.quat_rotate_inv(q, corr.current)  # the estimated current's body components (m/s)
             step = wp.spatial_vector()  # the innovation the constant wrench takes (alpha times it), body frame
+            # quiet: each axis's gain as a fraction of alpha (1 without: bit for bit the filter before)
+            ratio = wp.spatial_vector(1.0, 1.0, 1.0, 1.0, 1.0, 1.0)
+            if obs.quiet != 0:
+                st = stats[env]
+                count = st.count + 1.0
+                rp = wp.max(obs.power_rate, 1.0 / count)
+                mean = st.mean
+                power = st.power
+                for i in range(6):
+                    sample = e[i] * e[i]
+                    if count > 1.0:
+                        sample = wp.min(sample, 9.0 * power[i])
+                    power[i] = power[i] + rp * (sample - power[i])
+                    mean[i] = mean[i] + obs.mean_rate * (e[i] - mean[i])
+                st = InnovationStats()
+                st.mean = mean
+                st.power = power
+                st.count = count
+                stats[env] = st
+                for i in range(6):
+                    ratio[i] = (obs.quiet_gain + (obs.gain - obs.quiet_gain) * quiet_fraction(obs, st, i)) / obs.gain
             for i in range(6):
                 if adapt != 0 and wp.abs(motion[i]) >= obs.gate[i]:
                     # moving: the damping alone, RLS with forgetting on y = e_i, phi = [-s, -|s| s],
@@ -213,14 +266,20 @@ def observe_kernel(
                         if dlc + dqc > 0.0:  # (an axis without drag feels no current)
                             lo = obs.gate[i]
                             rc = (dlc + 2.0 * dqc * wp.max(wp.abs(nu[i]), lo)) / (dlc + 2.0 * dqc * wp.max(wp.abs(b[i]), lo))
-                            kc = obs.current_gain * rc / (1.0 + obs.current_gain * rc * rc)
+                            pc = obs.current_gain
+                            if obs.quiet != 0:
+                                ai = obs.gain * ratio[i]
+                                pc = 1.0
+                                if ai < 1.0:
+                                    pc = ai / (1.0 - ai)
+                            kc = pc * rc / (1.0 + pc * rc * rc)
                             force = wp.clamp(dlc * b[i] + dqc * wp.abs(b[i]) * b[i] + kc * e[i], -obs.bound[i],
                                              obs.bound[i])  # fmt: skip
                             b[i] = 2.0 * force / (dlc + wp.sqrt(dlc * dlc + 4.0 * dqc * wp.abs(force)))  # g^-1
                     else:
                         # slow (or no adaptation): the constant alone, the first-order filter of the
                         # innovation, with adaptation only while the command holds steady
-                        step[i] = e[i]
+                        step[i] = e[i] * ratio[i]
             if adapt != 0:
                 cw = wp.quat_rotate(q, b)
                 corr.current = wp.vec3(cw[0], cw[1], 0.0)  # a current in the water column is horizontal

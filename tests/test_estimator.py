@@ -60,6 +60,31 @@ def test_estimate_bounded_under_measurement_noise():
     assert abs(np.mean(est[-30:, 2]) + 150.0) < 60.0  # the mean still tracks the push
 
 
+def test_quiet_gain_steadies_the_hold_and_still_learns_a_push():
+    """disturbance_quiet_time_constant: with the suite's measurement noise on the model itself the
+    estimate fluctuates less at hold (the noise never looks like a push), a 500 N push from t = 20 s is
+    still learnt within 3 s (63 %: about 2 s, as without), and a quiet constant equal to tau is off,
+    bit for bit."""
+    vehicle = rexrov2("controller")
+    noise = np.r_[[0.05] * 3, [0.005] * 4, [0.02] * 6]
+    spread, reach, runs = {}, {}, {}
+    for quiet in (None, 2.0, 6.0):
+        ctl = MPPIController(MPPIConfig(samples=256, disturbance_quiet_time_constant=quiet), vehicle, HOLD)
+        sim = model_as_plant(vehicle)
+        _, before = fly(ctl, sim, 200, noise, np.random.default_rng(3))
+        sim.set_external_force([0.0, 500.0, 0.0, 0.0, 0.0, 0.0])
+        _, after = fly(ctl, sim, 60, noise, np.random.default_rng(4))
+        runs[quiet] = np.concatenate([before, after])
+        spread[quiet] = before[100:].std(axis=0)
+        reach[quiet] = np.argmax(after[:, 1] > 0.63 * 500.0) * DT
+    np.testing.assert_array_equal(runs[2.0], runs[None])
+    assert np.all(spread[6.0][:3] < 0.7 * spread[None][:3])
+    assert 0.0 < reach[6.0] <= 3.0 and 0.0 < reach[None] <= 3.0
+    assert abs(np.mean(runs[6.0][-10:, 1]) - 500.0) < 100.0
+    with pytest.raises(ValueError, match="disturbance_quiet_time_constant must be >= disturbance_time_constant"):
+        MPPIConfig(disturbance_quiet_time_constant=1.0)
+
+
 def test_reset_clears_and_held_or_bad_measurements_do_not_enter():
     vehicle = rexrov2("controller")
     ctl = MPPIController(MPPIConfig(samples=64), vehicle, HOLD)

@@ -24,6 +24,23 @@ the measurement equals the previous one exactly (a held measurement carries no i
 non-finite state never reaches it (``command`` rejects it). Every rollout of the same command then
 uses ``d`` in the model: ``M nu_dot = ... + [R^T f; m]``.
 
+**Quiet gain** (``MPPIConfig(disturbance_quiet_time_constant=tau_q)``, off by default). With noisy
+measurements the filter's output is mostly the last measurement's noise: the innovation's noise is
+that of a velocity difference (``M (n_k - n_k-1) / dt`` for a velocity noise ``n``), whose sum over
+the filter's memory telescopes, so the estimate keeps ``alpha M n_k / dt`` whatever tau is, which the
+rollouts then act on (the suite's noise: 30 N in x and y, 52 N in heave on a still RexROV2). A longer
+tau quietens it and slows the answer to a new push. The quiet gain takes both: per axis, the
+innovation's running mean ``m`` (exponential, ``QUIET_MEAN_TIME`` = 1 s, rate r) is compared with
+the spread it would have were the innovations white with the power ``P`` seen (exponential mean of
+``e^2`` over ``QUIET_POWER_TIME`` = 10 s, each sample clipped at 9 P; a velocity difference's noise
+averages faster than white noise, so the test errs towards "noise"):
+
+    z = |m| / sqrt(P r / (2 - r)),   w = clip(z - 1, 0, 1),   alpha_i = alpha_q + (alpha - alpha_q) w,
+
+``alpha_q = dt / tau_q``: the full gain on an axis whose innovation has a mean (a push, a payload),
+the quiet one where it is noise. The current's filter (below) takes the same alpha_i. Measured in
+docs/results.md ("Quiet at hold"). Off (or ``tau_q`` = tau), the filter is the one above, bit for bit.
+
 **Damping correction** (``MPPIConfig(adapt_damping=True)``, with the estimate on; off by default). A
 constant wrench is right for a payload, a buoyancy error or a current, and wrong for drag: when the
 plant's drag differs from the model's, the constant learns a "headwind" during a transit that is
@@ -144,6 +161,9 @@ HIGHEST_DRAG = 3.0  # ... and adds at most this many action limits of drag at th
 STEADY_COMMAND = 0.2  # the constant of an axis is updated while its command changed by at most this x the limit
 DAMPING_PRIOR = (1.0, 8.0)  # P_0 of the linear and quadratic damping parameters, in units of p_c = alpha / (1 - alpha)
 FAULT_HEALTH = 0.5  # wrench space: the adaptation stops while a thruster's health (known or estimated) is below this
+QUIET_MEAN_TIME = 1.0  # s, the window of the innovation's running mean (the quiet gain's test)
+QUIET_POWER_TIME = 10.0  # s, the window of its running power (the noise it is tested against)
+QUIET_THRESHOLDS = (1.0, 2.0)  # the test statistic z: the quiet gain below the first, the full gain above the second
 
 
 def top_speeds(vehicle: Vehicle, action_limits: np.ndarray) -> np.ndarray:
@@ -175,11 +195,12 @@ def correction_bounds(vehicle: Vehicle, action_limits: np.ndarray) -> tuple[np.n
 
 def observer(*, enabled: bool, time_constant: float, bound: np.ndarray, action_scale: np.ndarray, dt: float,
              method: int, vehicle: Vehicle, adapt: bool, adaptation_time_constant: float,
-             fault_count: int = 0) -> estimate.Observer:  # fmt: skip
+             fault_count: int = 0, quiet_time_constant: float | None = None) -> estimate.Observer:  # fmt: skip
     """The kernel constants: alpha = min(1, dt / time_constant), or 0 when not ``enabled``; with
     ``adapt`` (and ``enabled``) the damping correction's: lambda = 1 - dt / adaptation_time_constant,
     v_c, the gates, the bounds and P_0; ``fault_count``: how many thrusters' health gates the
-    adaptation (the wrench space's n; 0: none)."""
+    adaptation (the wrench space's n; 0: none); ``quiet_time_constant`` (None or time_constant: off)
+    the filter's time constant while the innovation is noise (the quiet gain)."""
     o = estimate.Observer()
     alpha = min(1.0, dt / time_constant) if enabled else 0.0
     o.gain = alpha
@@ -206,4 +227,10 @@ def observer(*, enabled: bool, time_constant: float, bound: np.ndarray, action_s
     o.lag_mean = tc / dt * (1.0 - o.lag_decay) if tc > 0.0 else 0.0
     o.fault_count = int(fault_count) if o.adapt else 0
     o.fault_health = FAULT_HEALTH
+    quiet = enabled and quiet_time_constant is not None and quiet_time_constant > time_constant
+    o.quiet = int(quiet)
+    o.quiet_gain = min(1.0, dt / quiet_time_constant) if quiet else alpha
+    o.mean_rate = min(1.0, dt / QUIET_MEAN_TIME)
+    o.power_rate = min(1.0, dt / QUIET_POWER_TIME)
+    o.quiet_low, o.quiet_high = QUIET_THRESHOLDS
     return o

@@ -148,6 +148,11 @@ class MPPIConfig:
         estimate_disturbance: estimate the unmodelled generalised force online and plan with it
             (:mod:`warp_mppi.control.estimator`).
         disturbance_time_constant: time constant tau (s, >= dt) of the estimate's filter.
+        disturbance_quiet_time_constant: None (the default: off), or the filter's longer time
+            constant (s, >= disturbance_time_constant) on an axis whose innovation looks like noise,
+            its running mean within 2-4 standard deviations of zero (the quiet gain,
+            :mod:`warp_mppi.control.estimator`): a quieter hold, with a new push still learnt within
+            ``disturbance_time_constant``.
         disturbance_bound: |d_i| limit (6: world force N, body moment N m, > 0); None = the action limits.
         adapt_damping: with ``estimate_disturbance``, also learn a per-axis correction of the model's
             linear and quadratic damping online (recursive least squares with forgetting, bounded so
@@ -238,6 +243,7 @@ class MPPIConfig:
     control_cost: bool = True
     estimate_disturbance: bool = True
     disturbance_time_constant: float = 2.0
+    disturbance_quiet_time_constant: float | None = None
     disturbance_bound: Sequence[float] | None = None
     adapt_damping: bool = False
     adaptation_time_constant: float = 5.0
@@ -317,6 +323,12 @@ class MPPIConfig:
         if tau < self.dt:
             raise ValueError(f"disturbance_time_constant must be >= dt = {self.dt:g} s, got {tau:g}")
         set_("disturbance_time_constant", tau)
+        if self.disturbance_quiet_time_constant is not None:
+            quiet = checks.positive("disturbance_quiet_time_constant (s)", self.disturbance_quiet_time_constant)
+            if quiet < tau:
+                raise ValueError(f"disturbance_quiet_time_constant must be >= disturbance_time_constant = {tau:g} s "
+                                 f"(or None: off), got {quiet:g}")  # fmt: skip
+            set_("disturbance_quiet_time_constant", quiet)
         set_("adapt_damping", checks.flag("adapt_damping", self.adapt_damping))
         braking = self.terminal_braking  # True / False: 1 / 0 (the whole stopping distance, or none)
         set_("terminal_braking", float(braking) if isinstance(braking, (bool, np.bool_))
@@ -784,7 +796,8 @@ class _MPPIBase:
         self._observer = observer(enabled=cfg.estimate_disturbance, time_constant=cfg.disturbance_time_constant,
                                   bound=bound, action_scale=limits, dt=cfg.dt, method=method, vehicle=vehicle,
                                   adapt=cfg.adapt_damping, adaptation_time_constant=cfg.adaptation_time_constant,
-                                  fault_count=0 if self._slots else n_thr)  # fmt: skip
+                                  fault_count=0 if self._slots else n_thr,
+                                  quiet_time_constant=cfg.disturbance_quiet_time_constant)  # fmt: skip
         # one filter per distinct smoothing setting; environment e uses filters[filter_index[e]]
         settings = list(dict.fromkeys(self._smoothing))
         filters = np.stack([savgol_matrix(T + 1, *s) if s else np.eye(T + 1) for s in settings])
@@ -846,6 +859,7 @@ class _MPPIBase:
             self._covariance = wp.zeros((E, 6), dtype=wp.mat22)  # its RLS covariance, per axis
             self._last_command = wp.zeros(E, dtype=wp.spatial_vector)  # the estimator's u_k-2 (N, N m)
             self._delivered = wp.zeros(E, dtype=wp.spatial_vector)  # the lagged wrench at the last measurement
+            self._innovation = wp.zeros(E, dtype=estimate.InnovationStats)  # for the quiet gain
             self._previous = wp.zeros(E, dtype=dynamics.vec13)  # the observer's previous measurement
             self._previous_valid = wp.zeros(E, dtype=int)
             self._obstacles = wp.zeros((E, cfg.max_obstacles), dtype=kcosts.Obstacle)
@@ -1123,7 +1137,8 @@ class _MPPIBase:
             self._disturbance.write(rows, np.zeros((len(rows), 6)))
             for first, count in ([(0, self.n_envs)] if len(rows) == self.n_envs else [(e, 1) for e in rows]):
                 wp.launch(estimate.reset_estimate_kernel, dim=count, inputs=[self._observer, first],
-                          outputs=[self._correction, self._covariance, self._last_command, self._delivered], device=self.device)  # fmt: skip
+                          outputs=[self._correction, self._covariance, self._last_command, self._delivered,
+                                   self._innovation], device=self.device)  # fmt: skip
         self._last_out[rows] = 0.0
         self._warned[rows] = False
         if self._health_estimator is not None:
@@ -1151,7 +1166,8 @@ class _MPPIBase:
         return wp.launch(estimate.observe_kernel, dim=self.n_envs,
                          inputs=[self._model, self._observer, self._x0, self._current.array, self._out],
                          outputs=[self._previous, self._previous_valid, self._disturbance.array, self._correction,
-                                  self._covariance, self._last_command, self._delivered, self._health, self._hold],
+                                  self._covariance, self._last_command, self._delivered, self._health,
+                                  self._innovation, self._hold],
                          device=self.device, record_cmd=record)  # fmt: skip
 
     def _launch_nominal(self, record: bool = False) -> wp.Launch | None:
