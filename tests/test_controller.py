@@ -135,6 +135,23 @@ def test_braking_terminal_cost_and_tilt_weight_match_reference(braking):
     assert np.max(np.abs(plain.costs[:16] / want - 1.0)) > 0.01  # the terms change the costs (by 1-3 % here)
 
 
+def test_braking_term_is_off_while_a_thruster_is_lost():
+    """The stopping distance brakes with the action limits: with a thruster told lost (health < 0.5)
+    the costs are those of terminal_braking 0, and the term is back once it is healthy."""
+    goal = make_goal([4.0, 1.0, -50.0])
+    x0 = START.copy()
+    x0[7:13] = [1.2, -0.4, 0.3, 0.05, -0.1, 0.2]
+    costs = {}
+    for name, braking, health in (("lost", 0.5, [1, 1, 0.2, 1, 1, 1]), ("plain", 0.0, None), ("healthy", 0.5, [1] * 6)):
+        ctl = MPPIController(MPPIConfig(samples=64, noise_std=0.3, terminal_braking=braking), rexrov2("controller"), goal)
+        if health is not None:
+            ctl.set_thruster_health(health)
+        ctl.command(x0)
+        costs[name] = ctl.costs.copy()
+    np.testing.assert_array_equal(costs["lost"], costs["plain"])
+    assert np.max(np.abs(costs["healthy"] / costs["plain"] - 1.0)) > 0.01
+
+
 def test_angle_error_has_no_nan_for_nearly_equal_quaternions():
     q = np.array([1e-4, -2e-4, 0.0, 1.0])
     x = START.copy()

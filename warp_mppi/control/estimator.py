@@ -27,8 +27,8 @@ uses ``d`` in the model: ``M nu_dot = ... + [R^T f; m]``.
 **Quiet gain** (``MPPIConfig(disturbance_quiet_time_constant=tau_q)``, off by default). With noisy
 measurements the filter's output is mostly the last measurement's noise: the innovation's noise is
 that of a velocity difference (``M (n_k - n_k-1) / dt`` for a velocity noise ``n``), whose sum over
-the filter's memory telescopes, so the estimate keeps ``alpha M n_k / dt`` whatever tau is, which the
-rollouts then act on (the suite's noise: 30 N in x and y, 52 N in heave on a still RexROV2). A longer
+the filter's memory telescopes: the estimate keeps about ``alpha M n_k / dt``, noise that only a
+smaller alpha (a longer tau) reduces, not averaging, and that the rollouts act on (the suite's noise: 30 N in x and y, 52 N in heave on a still RexROV2). A longer
 tau quietens it and slows the answer to a new push. The quiet gain takes both: per axis, the
 innovation's running mean ``m`` (exponential, ``QUIET_MEAN_TIME`` = 1 s, rate r) is compared with
 the spread it would have were the innovations white with the power ``P`` seen (exponential mean of

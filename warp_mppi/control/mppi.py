@@ -60,7 +60,7 @@ from ..structures import MeshObstacle
 from ..terrain import WorldBuffers, check_altitudes, check_seafloor, hull_bottom_depth
 from ..vehicles import Vehicle
 from ..vehicles.reading import parse_data, read_input
-from .estimator import observer
+from .estimator import FAULT_HEALTH, observer
 from .health import DEFAULT_TIME_CONSTANT as HEALTH_TIME_CONSTANT
 from .health import ThrusterHealthEstimator
 
@@ -130,7 +130,8 @@ class MPPIConfig:
             not where the horizon ends: a plan that reaches the goal too fast to stop then costs (that
             fraction of) its overshoot even when the horizon is shorter than the time to stop. 1 is
             the whole stopping distance, the most cautious (slower approaches); 0 the paper's terminal
-            cost.
+            cost. It is 0 while a thruster's health (told or estimated) is below 0.5: the vehicle can
+            no longer brake with its action limits.
         tilt_weight: weight (>= 0) of the tilt away from the goal's, |up(q) - up(q_goal)|^2 (about
             the tilt angle squared, rad^2), in the stage cost, whatever the heading: the geodesic angle
             of ``state_weights`` hardly sees a roll while a large yaw error remains, which a vehicle
@@ -981,11 +982,14 @@ class _MPPIBase:
                 keep = sv > 1e-15 * sv[0]
                 self._hold_pinv_view[e] = (vt[keep].T / sv[keep]) @ u[:, keep].T
                 self._scale_attitude_weights(e, sv[5] if len(sv) > 5 else 0.0)
+        braking = self.config.terminal_braking
+        if braking > 0.0:  # the stopping distance brakes with the action limits, which a lost thruster no longer gives
+            self._weights_view["braking"][rows] = np.where(h.min(axis=1) < FAULT_HEALTH, 0.0, braking)
         if self.device.is_cuda:
             with _LOCK:  # never during a graph capture
                 wp.copy(self._health, self._health_host)
                 wp.copy(self._hold_pinv, self._hold_pinv_host)
-                if self._slots:
+                if self._slots or braking > 0.0:
                     wp.copy(self._weights, self._weights_host)
 
     def _scale_attitude_weights(self, e: int, sigma: float) -> None:
