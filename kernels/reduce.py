@@ -67,6 +67,7 @@ def unnormalised_weight(c: float, beta: float, scale: float):
 
 
 REDUCE_BLOCK = 1024  # threads per block of the GPU reductions
+ESS_BLOCK = 256  # ... of ess_temperature_kernel: with 1024 an H100 refused its launch (CUDA error 701, too many resources)
 
 
 @wp.kernel
@@ -332,7 +333,7 @@ def ess_temperature_kernel(
     l*, and lambda_e = l* (``normalize``) or l* (max S - beta) (raw costs), so that weights_kernel
     sees the same weights. A target above the finite count gives the bracket's top; an environment
     with fewer than two distinct finite costs keeps its lambda. Launch with dim = E * stride,
-    block_dim = stride (REDUCE_BLOCK on CUDA, 1 on the CPU). No allocation: it only writes
+    block_dim = stride (ESS_BLOCK on CUDA, 1 on the CPU). No allocation: it only writes
     ``temperature``.
     """
     i = wp.tid()

@@ -1195,9 +1195,11 @@ class _MPPIBase:
         blocks = {"block_dim": block} if dev.is_cuda else {}  # one CPU build of the module serves all
         out = []
         if np.any(self._target_ess > 0.0):  # temperature_mode "ess": lambda for this command's costs first
-            out.append(wp.launch(reduce.ess_temperature_kernel, dim=E * block,
-                                 inputs=[self._costs, self._targets, int(cfg.normalize_costs), block],
-                                 outputs=[self._temperatures], device=dev, record_cmd=record, **blocks))  # fmt: skip
+            ess = reduce.ESS_BLOCK if dev.is_cuda else 1
+            out.append(wp.launch(reduce.ess_temperature_kernel, dim=E * ess,
+                                 inputs=[self._costs, self._targets, int(cfg.normalize_costs), ess],
+                                 outputs=[self._temperatures], device=dev, record_cmd=record,
+                                 **({"block_dim": ess} if dev.is_cuda else {})))  # fmt: skip
         out += [
             wp.launch(reduce.weights_kernel, dim=E * block,
                       inputs=[self._costs, self._collided, self._escape, self._temperatures, int(cfg.normalize_costs),
