@@ -49,9 +49,9 @@ class Observer:
     quiet: int  # 1: the constant's and the current's gain falls to quiet_gain while the innovation is noise
     quiet_gain: float  # alpha_q = dt / quiet time constant (<= gain)
     mean_rate: float  # the innovation's running mean: exponential, this fraction per command
-    quiet_low: float  # the running mean's |mean| / rms below which the gain is quiet_gain ...
+    quiet_low: float  # the test statistic z of :func:`quiet_fraction` below which the gain is quiet_gain ...
     quiet_high: float  # ... and above which it is gain (linear between)
-    power_rate: float  # its running power (the noise): exponential, at least 1 / count
+    power_rate: float  # the innovation's running power (its noise): exponential, at least 1 / count
 
 
 @wp.struct

@@ -63,7 +63,7 @@ def test_estimate_bounded_under_measurement_noise():
 def test_quiet_gain_steadies_the_hold_and_still_learns_a_push():
     """disturbance_quiet_time_constant: with the suite's measurement noise on the model itself the
     estimate fluctuates less at hold (the noise never looks like a push), a 500 N push from t = 20 s is
-    still learnt within 3 s (63 %: about 2 s, as without), and a quiet constant equal to tau is off,
+    still learnt within 3 s (63 % after 2.2 s, 1.8 s without), and a quiet constant equal to tau is off,
     bit for bit."""
     vehicle = rexrov2("controller")
     noise = np.r_[[0.05] * 3, [0.005] * 4, [0.02] * 6]

@@ -39,7 +39,7 @@ averages faster than white noise, so the test errs towards "noise"):
 
 ``alpha_q = dt / tau_q``: the full gain on an axis whose innovation has a mean (a push, a payload),
 the quiet one where it is noise. The current's filter (below) takes the same alpha_i. Measured in
-docs/results.md ("Quiet at hold"). Off (or ``tau_q`` = tau), the filter is the one above, bit for bit.
+docs/results.md ("The quiet gain"). Off (or ``tau_q`` = tau), the filter is the one above, bit for bit.
 
 **Damping correction** (``MPPIConfig(adapt_damping=True)``, with the estimate on; off by default). A
 constant wrench is right for a payload, a buoyancy error or a current, and wrong for drag: when the

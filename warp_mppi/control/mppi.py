@@ -151,9 +151,9 @@ class MPPIConfig:
         disturbance_time_constant: time constant tau (s, >= dt) of the estimate's filter.
         disturbance_quiet_time_constant: None (the default: off), or the filter's longer time
             constant (s, >= disturbance_time_constant) on an axis whose innovation looks like noise,
-            its running mean within 2-4 standard deviations of zero (the quiet gain,
-            :mod:`warp_mppi.control.estimator`): a quieter hold, with a new push still learnt within
-            ``disturbance_time_constant``.
+            its running mean within one or two of the standard deviations white noise would give it
+            (the quiet gain, :mod:`warp_mppi.control.estimator`): a quieter hold under measurement
+            noise; a new push is learnt a little later (docs/results.md, "The quiet gain").
         disturbance_bound: |d_i| limit (6: world force N, body moment N m, > 0); None = the action limits.
         adapt_damping: with ``estimate_disturbance``, also learn a per-axis correction of the model's
             linear and quadratic damping online (recursive least squares with forgetting, bounded so
