@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from scripts import run_script
 
 from warp_mppi import load, rexrov2
 from warp_mppi.control import MPPIConfig, MPPIController
@@ -83,6 +84,19 @@ def test_quiet_gain_steadies_the_hold_and_still_learns_a_push():
     assert abs(np.mean(runs[6.0][-10:, 1]) - 500.0) < 100.0
     with pytest.raises(ValueError, match="disturbance_quiet_time_constant must be >= disturbance_time_constant"):
         MPPIConfig(disturbance_quiet_time_constant=1.0)
+
+
+def test_hold_script_writes_its_table_and_refuses_to_overwrite_it(tmp_path, monkeypatch):
+    """scenarios/hold.py, small: one row per estimate, each against the estimate off; an existing
+    table is kept without --force."""
+    args = ["--seeds", "2", "--commands", "105", "--samples", "32", "--horizon", "8", "--out", str(tmp_path)]
+    assert run_script("hold.py", args, monkeypatch) == 0
+    table = (tmp_path / "hold.md").read_text().splitlines()
+    assert [line.split(" | ")[0] for line in table[2:]] == ["| off", "| default (constant)", "| default, quiet 6 s",
+                                                             "| adaptive", "| adaptive, quiet 6 s"]  # fmt: skip
+    assert all("% +-" in line for line in table[3:])
+    assert run_script("hold.py", args, monkeypatch) == 2
+    assert (tmp_path / "hold.md").read_text().splitlines() == table
 
 
 def test_reset_clears_and_held_or_bad_measurements_do_not_enter():
