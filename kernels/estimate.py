@@ -103,6 +103,13 @@ def capped(P: wp.mat22, j: int, cap: float):
 
 
 @wp.func
+def still_drag(d_lin: float, d_quad: float, b: float):
+    """g(b) = d_lin b + d_quad |b| b: the force of a current b on a still vehicle along an axis whose
+    damping diagonals are d_lin and d_quad."""
+    return d_lin * b + d_quad * wp.abs(b) * b
+
+
+@wp.func
 def dropped_correction(model: VehicleModel, q: wp.quat, d: wp.spatial_vector, corr: ModelCorrection,
                        bound: wp.spatial_vector):  # fmt: skip
     """The disturbance ``d`` with the estimated current's push on a still vehicle at attitude q added
@@ -112,7 +119,7 @@ def dropped_correction(model: VehicleModel, q: wp.quat, d: wp.spatial_vector, co
     b = wp.quat_rotate_inv(q, corr.current)
     push = wp.vec3()
     for i in range(2):
-        push[i] = m.damping_linear[i] * b[i] + m.damping_quadratic[i] * wp.abs(b[i]) * b[i]
+        push[i] = still_drag(m.damping_linear[i], m.damping_quadratic[i], b[i])
     f = wp.quat_rotate(q, push)
     out = d
     for i in range(3):
@@ -230,7 +237,6 @@ def observe_kernel(
                         sample = wp.min(sample, 9.0 * power[i])
                     power[i] = power[i] + rp * (sample - power[i])
                     mean[i] = mean[i] + obs.mean_rate * (e[i] - mean[i])
-                st = InnovationStats()
                 st.mean = mean
                 st.power = power
                 st.count = count
@@ -273,7 +279,7 @@ def observe_kernel(
                                 if ai < 1.0:
                                     pc = ai / (1.0 - ai)
                             kc = pc * rc / (1.0 + pc * rc * rc)
-                            force = wp.clamp(dlc * b[i] + dqc * wp.abs(b[i]) * b[i] + kc * e[i], -obs.bound[i],
+                            force = wp.clamp(still_drag(dlc, dqc, b[i]) + kc * e[i], -obs.bound[i],
                                              obs.bound[i])  # fmt: skip
                             b[i] = 2.0 * force / (dlc + wp.sqrt(dlc * dlc + 4.0 * dqc * wp.abs(force)))  # g^-1
                     else:
